@@ -1,0 +1,275 @@
+"""The batched soft-constraint solver: particles, springs and a flat floor.
+
+One kernel serves every robot, in 2 or 3 dimensions.  Robots differ only in
+the arrays they fill.  Positions and velocities are tuples of one array per
+axis, so the dimension ``D = len(pos)`` is part of the *type*: numba compiles
+one specialisation per dimension from the same source, the loops over axes
+are unrolled, and the loops over the batch vectorise.
+
+Data layout (structure of arrays, batch axis ``B`` last and contiguous, so
+that LLVM vectorises every inner loop over the batch):
+
+=================  ============  ===============================================
+array              shape         meaning
+=================  ============  ===============================================
+pos, vel           D x (N, B)    particle positions / velocities, a tuple of one
+                                 array per axis; axis D-1 is up
+inv_mass, mass     (N, B)        1/m and m of each particle
+radius             (N, B)        contact radius (0 for point masses)
+mu                 (N, B)        static friction coefficient with the floor
+spring_a, spring_b (S,)          particle indices of each spring (shared topology)
+rest               (S, B)        current rest length (muscles rewritten each step)
+bias_coef          (S, B)        dt*k*gamma: turns length error into velocity bias
+gamma              (S, B)        softness 1/(dt*(c + dt*k))
+soft_mass          (S, B)        1/(W + gamma), W = 1/m_a + 1/m_b
+impulse            (S, B)        accumulated impulse, warm-starts the next step
+act_spring         (M,)          index of each actuated spring (muscle)
+act_channel        (M,)          channel that drives it
+act_rest0, act_gain(M, B)        rest = rest0 + gain * channel value
+ch_offset, ch_amp  (C, B)        channel = offset + amp*sin(omega*t + phase)
+ch_cos, ch_sin     (C, B)        cos(phase), sin(phase)
+noise_std, gravity (B,)          motor-noise standard deviation; gravity (m/s^2)
+noise_key          (B,)          uint64 key of each robot's motor-noise stream
+=================  ============  ===============================================
+
+Motor noise is counter-based: the noise of channel ``c`` at step ``k`` of the
+robot with key ``key`` is a pure function of (key, k, c).  It does not depend
+on the batch a robot is simulated in, and costs a few integer operations
+instead of a call into a random-number library.
+"""
+
+import numpy as np
+from numba import njit
+
+
+def _noalias_option():
+    """``{"noalias": True}`` where this numba supports it, else ``{}``.
+
+    The kernel never passes overlapping arrays, but LLVM cannot know it and
+    would guard every vectorised loop with dozens of runtime overlap checks
+    (3x slower).  Numba has a ``noalias`` compiler flag without a decorator
+    option; this maps the option onto the flag.
+    """
+    try:
+        from numba.core.compiler import Flags
+        from numba.core.cpu import CPUTargetOptions
+        from numba.core.options import TargetOptions
+
+        if "noalias" not in Flags.options:
+            return {}
+        if not hasattr(CPUTargetOptions, "noalias"):
+            CPUTargetOptions.noalias = TargetOptions.Mapping("noalias")
+        return {"noalias": True}
+    except (ImportError, AttributeError):
+        return {}
+
+
+# error_model="numpy": no zero-division checks, which would block vectorisation.
+_JIT = dict(cache=True, error_model="numpy", **_noalias_option())
+
+# splitmix64 constants (Steele, Lea & Flood 2014).
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+_S30 = np.uint64(30)
+_S27 = np.uint64(27)
+_S31 = np.uint64(31)
+_S16 = np.uint64(16)
+_S32 = np.uint64(32)
+_S48 = np.uint64(48)
+_LOW16 = np.uint64(0xFFFF)
+# 1 / standard deviation of a sum of four uniforms on {0, ..., 65535}
+_INV_STD4 = 1.0 / np.sqrt((65536.0**2 - 1.0) / 3.0)
+
+# Normal approach speed (m/s) below which a contact does not bounce: keeps
+# resting nodes (which gain |g|*dt = 0.5 m/s per step) from jittering.
+RESTITUTION_THRESHOLD = 2.0
+# Tangential speed (m/s) above which friction is dynamic (halved).
+SLIDING_SPEED = 1e-3
+
+
+@njit(cache=True, inline="always")
+def _unit_normal(key, counter):
+    """Zero-mean, unit-variance noise from a splitmix64 hash of (key, counter).
+
+    The sum of four 16-bit uniforms (Irwin-Hall, n=4) rescaled to unit
+    variance: close to a Gaussian (bounded at +-3.46 sigma), and vectorisable.
+    """
+    z = key + counter * _GOLDEN
+    z = (z ^ (z >> _S30)) * _MIX1
+    z = (z ^ (z >> _S27)) * _MIX2
+    z = z ^ (z >> _S31)
+    s = (np.float64(z & _LOW16) + np.float64((z >> _S16) & _LOW16)
+         + np.float64((z >> _S32) & _LOW16) + np.float64(z >> _S48))
+    # each term is uniform on {0..65535}: mean 32767.5, variance (65536^2-1)/12
+    return (s - 131070.0) * _INV_STD4
+
+
+@njit(**_JIT)
+def simulate(pos, vel, inv_mass, mass, radius, mu,
+             spring_a, spring_b, rest, bias_coef, gamma, soft_mass, impulse,
+             act_spring, act_channel, act_rest0, act_gain,
+             ch_offset, ch_amp, ch_cos, ch_sin, noise_std, noise_key,
+             gravity, dt, restitution, iterations, omega,
+             step0, n_steps, actuation_step,
+             track_nodes, track_angle, track_heading):
+    """Advance every robot of the batch by ``n_steps`` steps, in place.
+
+    :param step0: global index of the first step (time = step * dt); drives the
+        gait clock and the noise counter, so a run split into several calls is
+        identical to one call.
+    :param actuation_step: channels are zero before this step (settling).
+    :param track_nodes: particles whose mean is the tracked body centre; the
+        heading is (track_nodes[0] - centre) in the (axis 0, up) plane.
+    :param track_angle: (B,) unwrapped body angle, updated every step.
+    :param track_heading: (2, B) previous heading vector, for unwrapping.
+    """
+    D = len(pos)
+    up = D - 1
+    N, B = pos[0].shape
+    S = spring_a.shape[0]
+    M = act_spring.shape[0]
+    C = ch_offset.shape[0]
+    T = track_nodes.shape[0]
+
+    dirs = np.empty((D, S, B))
+    bias = np.empty((S, B))
+    channel = np.empty((C, B))
+    contact = np.zeros((N, B))
+    target_vn = np.zeros((N, B))
+    friction = np.zeros((N, B))
+    acc_n = np.zeros((N, B))
+    acc_t = np.zeros((D, N, B))
+
+    for k in range(step0, step0 + n_steps):
+        # --- actuation: channel values, then muscle rest lengths ------------
+        active = 1.0 if k >= actuation_step else 0.0
+        phase_t = omega * (k - actuation_step) * dt
+        s_t = np.sin(phase_t) * active
+        c_t = np.cos(phase_t) * active
+        base = np.uint64(k) * np.uint64(C)
+        for c in range(C):
+            counter = base + np.uint64(c)
+            for b in range(B):
+                channel[c, b] = (ch_offset[c, b] * active
+                                 + ch_amp[c, b] * (s_t * ch_cos[c, b] + c_t * ch_sin[c, b])
+                                 + noise_std[b] * _unit_normal(noise_key[b], counter))
+        for m in range(M):
+            s = act_spring[m]
+            c = act_channel[m]
+            for b in range(B):
+                rest[s, b] = act_rest0[m, b] + act_gain[m, b] * channel[c, b]
+
+        # --- external forces ------------------------------------------------
+        vup = vel[up]
+        for n in range(N):
+            for b in range(B):
+                vup[n, b] -= dt * gravity[b]
+
+        # --- spring geometry, bias and warm start ---------------------------
+        for s in range(S):
+            a = spring_a[s]
+            e = spring_b[s]
+            for b in range(B):
+                length2 = 0.0
+                for d in range(D):
+                    delta = pos[d][e, b] - pos[d][a, b]
+                    length2 += delta * delta
+                length = np.sqrt(length2)
+                bias[s, b] = (length - rest[s, b]) * bias_coef[s, b]
+                inv_length = 1.0 / length if length > 1e-12 else 0.0
+                pa = impulse[s, b] * inv_mass[a, b]
+                pe = impulse[s, b] * inv_mass[e, b]
+                for d in range(D):
+                    u = (pos[d][e, b] - pos[d][a, b]) * inv_length
+                    dirs[d, s, b] = u
+                    vel[d][a, b] -= pa * u
+                    vel[d][e, b] += pe * u
+
+        # --- floor contacts: who touches, restitution target, friction ------
+        for n in range(N):
+            for b in range(B):
+                contact[n, b] = 1.0 if pos[up][n, b] <= radius[n, b] else 0.0
+                vn = vel[up][n, b]
+                target_vn[n, b] = -restitution * vn if vn < -RESTITUTION_THRESHOLD else 0.0
+                acc_n[n, b] = 0.0
+                speed2 = 0.0
+                for d in range(up):
+                    acc_t[d, n, b] = 0.0
+                    speed2 += vel[d][n, b] * vel[d][n, b]
+                sliding = speed2 > SLIDING_SPEED * SLIDING_SPEED
+                friction[n, b] = mu[n, b] * (0.5 if sliding else 1.0)
+
+        # --- sequential impulses (Gauss-Seidel) -----------------------------
+        for it in range(iterations):
+            for s in range(S):
+                a = spring_a[s]
+                e = spring_b[s]
+                for b in range(B):
+                    cdot = 0.0
+                    for d in range(D):
+                        cdot += dirs[d, s, b] * (vel[d][e, b] - vel[d][a, b])
+                    li = -soft_mass[s, b] * (cdot + bias[s, b] + gamma[s, b] * impulse[s, b])
+                    impulse[s, b] += li
+                    la = li * inv_mass[a, b]
+                    le = li * inv_mass[e, b]
+                    for d in range(D):
+                        u = dirs[d, s, b]
+                        vel[d][a, b] -= la * u
+                        vel[d][e, b] += le * u
+
+            for n in range(N):
+                for b in range(B):
+                    # normal impulse: no penetration velocity, never pulling
+                    li = -mass[n, b] * (vel[up][n, b] - target_vn[n, b])
+                    new_n = max(acc_n[n, b] + li, 0.0) * contact[n, b]
+                    vel[up][n, b] += (new_n - acc_n[n, b]) * inv_mass[n, b]
+                    acc_n[n, b] = new_n
+                    # Coulomb friction: tangential impulse within mu * normal impulse
+                    # (an interval in 2D, a disc in 3D; D is a compile-time constant)
+                    limit = friction[n, b] * new_n
+                    if D == 2:
+                        t = acc_t[0, n, b] - mass[n, b] * vel[0][n, b]
+                        t = min(max(t, -limit), limit)
+                        vel[0][n, b] += (t - acc_t[0, n, b]) * inv_mass[n, b]
+                        acc_t[0, n, b] = t
+                    else:
+                        norm2 = 0.0
+                        for d in range(up):
+                            t = acc_t[d, n, b] - mass[n, b] * vel[d][n, b]
+                            norm2 += t * t
+                        scale = limit / np.sqrt(norm2)   # inf or nan when norm2 == 0
+                        scale = scale if scale < 1.0 else 1.0
+                        for d in range(up):
+                            t = (acc_t[d, n, b] - mass[n, b] * vel[d][n, b]) * scale
+                            vel[d][n, b] += (t - acc_t[d, n, b]) * inv_mass[n, b]
+                            acc_t[d, n, b] = t
+
+        # --- symplectic Euler, then put sunk particles back on the floor ----
+        for d in range(D):
+            pd = pos[d]
+            vd = vel[d]
+            for n in range(N):
+                for b in range(B):
+                    pd[n, b] += dt * vd[n, b]
+        pup = pos[up]
+        for n in range(N):
+            for b in range(B):
+                pup[n, b] = max(pup[n, b], radius[n, b])
+
+        # --- tracking: unwrapped body angle ---------------------------------
+        h = track_nodes[0]
+        for b in range(B):
+            cx = 0.0
+            cy = 0.0
+            for i in range(T):
+                cx += pos[0][track_nodes[i], b]
+                cy += pos[up][track_nodes[i], b]
+            hx = pos[0][h, b] - cx / T
+            hy = pos[up][h, b] - cy / T
+            px = track_heading[0, b]
+            py = track_heading[1, b]
+            # signed angle between the previous and the new heading
+            track_angle[b] += np.arctan2(px * hy - py * hx, px * hx + py * hy)
+            track_heading[0, b] = hx
+            track_heading[1, b] = hy
