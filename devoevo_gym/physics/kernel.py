@@ -127,6 +127,7 @@ def simulate(pos, vel, inv_mass, mass, radius, mu,
     D = len(pos)
     up = D - 1
     N, B = pos[0].shape
+    inv_dt = 1.0 / dt
     S = spring_a.shape[0]
     M = act_spring.shape[0]
     C = ch_offset.shape[0]
@@ -135,7 +136,6 @@ def simulate(pos, vel, inv_mass, mass, radius, mu,
     dirs = np.empty((D, S, B))
     bias = np.empty((S, B))
     channel = np.empty((C, B))
-    contact = np.zeros((N, B))
     target_vn = np.zeros((N, B))
     friction = np.zeros((N, B))
     acc_n = np.zeros((N, B))
@@ -166,6 +166,27 @@ def simulate(pos, vel, inv_mass, mass, radius, mu,
             for b in range(B):
                 vup[n, b] -= dt * gravity[b]
 
+        # --- floor contacts ------------------------------------------------
+        # Speculative contacts: every particle may approach the floor by at
+        # most its gap this step, so none sinks and none hops off and back on
+        # (resting contact without chatter).  One that reaches the floor this
+        # step faster than the threshold bounces with the restitution.  The
+        # targets use the velocities *before* the springs' warm start, which
+        # would make heavily loaded resting contacts look like impacts.
+        for n in range(N):
+            for b in range(B):
+                gap = pos[up][n, b] - radius[n, b]
+                vn = vel[up][n, b]
+                bounces = (gap + dt * vn <= 0.0) & (vn < -RESTITUTION_THRESHOLD)
+                target_vn[n, b] = -restitution * vn if bounces else -gap * inv_dt
+                acc_n[n, b] = 0.0
+                speed2 = 0.0
+                for d in range(up):
+                    acc_t[d, n, b] = 0.0
+                    speed2 += vel[d][n, b] * vel[d][n, b]
+                sliding = speed2 > SLIDING_SPEED * SLIDING_SPEED
+                friction[n, b] = mu[n, b] * (0.5 if sliding else 1.0)
+
         # --- spring geometry, bias and warm start ---------------------------
         for s in range(S):
             a = spring_a[s]
@@ -186,43 +207,15 @@ def simulate(pos, vel, inv_mass, mass, radius, mu,
                     vel[d][a, b] -= pa * u
                     vel[d][e, b] += pe * u
 
-        # --- floor contacts: who touches, restitution target, friction ------
-        for n in range(N):
-            for b in range(B):
-                contact[n, b] = 1.0 if pos[up][n, b] <= radius[n, b] else 0.0
-                vn = vel[up][n, b]
-                target_vn[n, b] = -restitution * vn if vn < -RESTITUTION_THRESHOLD else 0.0
-                acc_n[n, b] = 0.0
-                speed2 = 0.0
-                for d in range(up):
-                    acc_t[d, n, b] = 0.0
-                    speed2 += vel[d][n, b] * vel[d][n, b]
-                sliding = speed2 > SLIDING_SPEED * SLIDING_SPEED
-                friction[n, b] = mu[n, b] * (0.5 if sliding else 1.0)
-
         # --- sequential impulses (Gauss-Seidel) -----------------------------
+        # contacts first, springs last: the last word goes to the springs,
+        # which keeps rigid springs within ~2 % through tentacle impacts
         for it in range(iterations):
-            for s in range(S):
-                a = spring_a[s]
-                e = spring_b[s]
-                for b in range(B):
-                    cdot = 0.0
-                    for d in range(D):
-                        cdot += dirs[d, s, b] * (vel[d][e, b] - vel[d][a, b])
-                    li = -soft_mass[s, b] * (cdot + bias[s, b] + gamma[s, b] * impulse[s, b])
-                    impulse[s, b] += li
-                    la = li * inv_mass[a, b]
-                    le = li * inv_mass[e, b]
-                    for d in range(D):
-                        u = dirs[d, s, b]
-                        vel[d][a, b] -= la * u
-                        vel[d][e, b] += le * u
-
             for n in range(N):
                 for b in range(B):
-                    # normal impulse: no penetration velocity, never pulling
+                    # normal impulse: never into the floor, never pulling
                     li = -mass[n, b] * (vel[up][n, b] - target_vn[n, b])
-                    new_n = max(acc_n[n, b] + li, 0.0) * contact[n, b]
+                    new_n = max(acc_n[n, b] + li, 0.0)
                     vel[up][n, b] += (new_n - acc_n[n, b]) * inv_mass[n, b]
                     acc_n[n, b] = new_n
                     # Coulomb friction: tangential impulse within mu * normal impulse
@@ -244,6 +237,22 @@ def simulate(pos, vel, inv_mass, mass, radius, mu,
                             t = (acc_t[d, n, b] - mass[n, b] * vel[d][n, b]) * scale
                             vel[d][n, b] += (t - acc_t[d, n, b]) * inv_mass[n, b]
                             acc_t[d, n, b] = t
+
+            for s in range(S):
+                a = spring_a[s]
+                e = spring_b[s]
+                for b in range(B):
+                    cdot = 0.0
+                    for d in range(D):
+                        cdot += dirs[d, s, b] * (vel[d][e, b] - vel[d][a, b])
+                    li = -soft_mass[s, b] * (cdot + bias[s, b] + gamma[s, b] * impulse[s, b])
+                    impulse[s, b] += li
+                    la = li * inv_mass[a, b]
+                    le = li * inv_mass[e, b]
+                    for d in range(D):
+                        u = dirs[d, s, b]
+                        vel[d][a, b] -= la * u
+                        vel[d][e, b] += le * u
 
         # --- symplectic Euler, then put sunk particles back on the floor ----
         for d in range(D):

@@ -1,0 +1,173 @@
+"""Physical behaviour of the engine and the starfish (not array shapes)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from devoevo_gym.envs.starfish import make_world, run_gaits
+from devoevo_gym.morphology import Morphology
+from devoevo_gym.robots import starfish as sf
+from tests.conftest import particle_body, particle_world
+
+
+def test_starfish_counts():
+    body = sf.build_body(Morphology())
+    assert body.positions.shape == (108, 2)
+    assert len(body.springs) == 264
+    assert len(body.muscle_springs) == 96
+    assert len(set(sf.MUSCLE_GROUPS)) == 12
+    assert body.positions[:, 1].min() == pytest.approx(sf.DROP_GAP)
+    # the hexagon is regular with side 3 m
+    hexagon = body.positions[:6]
+    sides = np.linalg.norm(hexagon - np.roll(hexagon, -1, axis=0), axis=1)
+    assert np.allclose(sides, 3.0)
+
+
+def test_settled_robot_stays_put():
+    """Zero command, no noise: once settled, the adult robot does not creep or sink.
+
+    The drop makes the two upward tentacles flop over and swing; they take
+    about a minute to come to rest, so the robot settles for 100 s here.
+    """
+    world = make_world([Morphology()], [0], noise_std=0.0)
+    world.run(20_000)
+    start = world.centre()[:, 0].copy()
+    world.run(sf.EPISODE_STEPS)
+    end = world.centre()[:, 0]
+    assert np.linalg.norm(end - start) < 0.01
+    assert world.pos[1, :, 0].min() >= 0.0
+    assert world.pos[1, :6, 0].min() > 1.0          # the hexagon rests on its tentacles
+    lengths = world.spring_lengths()[:, 0]
+    assert np.abs(lengths[sf.RIGID] / world.rest[sf.RIGID, 0] - 1).max() < 0.03
+
+
+def test_rigid_springs_hold_length_during_actuation(rng):
+    """Random gaits (the paper's initial population): rigid springs within 3 %.
+
+    Tentacle tips slamming into the floor give brief peaks (a few steps);
+    the hexagon keeps its shape throughout.
+    """
+    n = 8
+    genotypes = rng.random((n, sf.N_GENES))
+    world = make_world([Morphology()] * n, rng.integers(0, 2**63, n))
+    amplitude, phase = sf.decode(genotypes)
+    world.set_gait(sf.muscle_channels(amplitude.T), sf.muscle_channels(phase.T))
+    rigid, hexagon = [], []
+    while world.step < sf.EPISODE_STEPS:
+        world.run(10)
+        strain = np.abs(world.spring_lengths() / world.rest[:, :n] - 1)
+        rigid.append(strain[sf.RIGID].max(axis=0))
+        hexagon.append(strain[:12].max(axis=0))
+    rigid, hexagon = np.array(rigid), np.array(hexagon)
+    assert np.percentile(rigid, 99.9) < 0.03
+    assert np.percentile(hexagon, 99.9) < 0.03
+    assert rigid.max() < 0.05
+
+
+@pytest.mark.slow
+def test_no_nan_at_extreme_morphologies(rng):
+    extremes = [Morphology(size, stiffness, mass, gravity)
+                for size in (0.25, 2.0) for stiffness in (0.25, 4.0)
+                for mass in (0.125, 8.0) for gravity in (0.0, 2.0)]
+    morphologies = [m for m in extremes for _ in range(13)]        # 208 gaits
+    genotypes = rng.random((len(morphologies), sf.N_GENES))
+    genotypes[::2, 0::2] = 1.0
+    world = make_world(morphologies, rng.integers(0, 2**63, len(morphologies)))
+    result = run_gaits(world, genotypes)
+    assert result["finite"].all()
+    assert np.isfinite(world.pos).all() and np.isfinite(world.vel).all()
+    assert np.isfinite(result["fitness"]).all()
+
+
+def test_restitution():
+    """A particle dropped on the floor leaves it at 0.2 of its impact speed."""
+    world = particle_world(particle_body([[0.0, 5.0]]))
+    vy = []
+    for _ in range(400):
+        world.run(1)
+        vy.append(world.vel[1, 0, 0])
+    vy = np.array(vy)
+    impact = vy.min()
+    rebound = vy[np.argmin(vy):].max()
+    assert impact == pytest.approx(-math.sqrt(2 * 100 * 5), rel=0.03)
+    assert rebound / -impact == pytest.approx(0.2, abs=0.02)
+    # slow contacts do not bounce: the particle comes to rest on the floor
+    world.run(2000)
+    assert world.pos[1, 0, 0] == pytest.approx(0.0, abs=1e-9)
+    assert abs(world.vel[1, 0, 0]) < 1e-9
+
+
+@pytest.mark.parametrize("mu", [0.5, 1.0])
+def test_sliding_friction_deceleration(mu):
+    """A block sliding on the floor decelerates at the dynamic mu * g (mu / 2)."""
+    # a rigid 3 x 3 m square block, its two bottom particles on the floor
+    square = [[0, 0], [3, 0], [3, 3], [0, 3]]
+    springs = [(0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3)]
+    world = particle_world(particle_body(square, springs=springs, friction=mu))
+    world.run(100)                                  # settle
+    world.vel[0] += 20.0
+    x0 = world.centre()[0, 0]
+    world.run(40)                                    # 0.2 s of sliding
+    v = world.vel[0, :, 0].mean()
+    deceleration = (20.0 - v) / 0.2
+    assert deceleration == pytest.approx(mu / 2 * 100, rel=0.05)
+    world.run(1000)
+    assert abs(world.vel[0, :, 0]).max() < 1e-6     # static friction holds it
+    expected = 20.0 ** 2 / (2 * mu / 2 * 100)
+    assert world.centre()[0, 0] - x0 == pytest.approx(expected, rel=0.05)
+
+
+def test_tips_grip_harder():
+    body = sf.build_body(Morphology())
+    assert np.all(body.friction[sf.TIPS] == 1.0)
+    others = np.setdiff1d(np.arange(sf.N_NODES), sf.TIPS)
+    assert np.all(body.friction[others] == 0.5)
+
+
+def test_body_angle_unwraps_many_revolutions():
+    """A spinning rigid hexagon in zero gravity: tracked angle = omega * t."""
+    angles = np.deg2rad(-30 + 60 * np.arange(6))
+    hexagon = 3 * np.stack([np.cos(angles), np.sin(angles)], axis=1) + [0, 50]
+    springs = [(i, (i + 1) % 6) for i in range(6)] + [(i, (i + 2) % 6) for i in range(6)]
+    world = particle_world(particle_body(hexagon, springs=springs), gravity=0.0)
+    omega = 3.0                                       # rad/s, counter-clockwise
+    rel = world.pos[:, :, 0] - world.centre()[:, :1]
+    world.vel[0, :, 0] = -omega * rel[1]
+    world.vel[1, :, 0] = omega * rel[0]
+    world.run(2000)                                   # 10 s: 4.77 turns
+    turns = world.track_angle[0] / (2 * math.pi)
+    assert turns == pytest.approx(omega * 10 / (2 * math.pi), rel=0.01)
+
+
+def test_fitness_and_revolutions_match_a_hand_check(rng):
+    genotype = rng.random((1, sf.N_GENES))
+    key = [123]
+    result = run_gaits(make_world([Morphology()], key), genotype)
+    # replay, recording the trajectory every 5 steps, and recompute by hand
+    world = make_world([Morphology()], key)
+    amplitude, phase = sf.decode(genotype)
+    world.set_gait(sf.muscle_channels(amplitude.T), sf.muscle_channels(phase.T))
+    world.run(sf.SETTLE_STEPS)
+    trajectory = [world.pos[:, :, 0].copy()]
+    while world.step < sf.EPISODE_STEPS:
+        world.run(min(5, sf.EPISODE_STEPS - world.step))
+        trajectory.append(world.pos[:, :, 0].copy())
+    trajectory = np.array(trajectory)                  # (T, 2, N)
+    centre = trajectory[:, :, :6].mean(axis=2)
+    heading = trajectory[:, :, 0] - centre
+    angle = np.unwrap(np.arctan2(heading[:, 1], heading[:, 0]))
+    assert result["fitness"][0] == pytest.approx(centre[-1, 0] - centre[0, 0], abs=1e-9)
+    assert result["revolutions"][0] == pytest.approx((angle[-1] - angle[0]) / (2 * math.pi), abs=1e-6)
+    assert result["rolled"][0] == (abs(result["revolutions"][0]) >= 2)
+
+
+def test_motor_noise_statistics():
+    """Counter-based motor noise: zero mean, variance 1e-4, independent lanes."""
+    from devoevo_gym.physics.kernel import _unit_normal
+
+    values = np.array([_unit_normal(np.uint64(99), np.uint64(i)) for i in range(200_000)])
+    assert abs(values.mean()) < 0.01
+    assert values.var() == pytest.approx(1.0, rel=0.02)
+    other = np.array([_unit_normal(np.uint64(100), np.uint64(i)) for i in range(200_000)])
+    assert abs(np.corrcoef(values, other)[0, 1]) < 0.01
