@@ -173,8 +173,8 @@ class World:
         source_lanes = np.asarray(source_lanes, dtype=np.int64)
         for name in self._LANE_ARRAYS:
             getattr(self, name)[..., lanes] = getattr(source, name)[..., source_lanes]
-        shift = np.uint64((source.step - self.step) % 2**64) * np.uint64(self.ch_offset.shape[0])
         with np.errstate(over="ignore"):
+            shift = np.uint64((source.step - self.step) % 2**64) * np.uint64(self.ch_offset.shape[0])
             self.noise_key[lanes] = self.noise_key[lanes] + shift * np.uint64(0x9E3779B97F4A7C15)
 
     @property

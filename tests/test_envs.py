@@ -1,0 +1,210 @@
+"""The Gymnasium environments: API conformance, seeding, morphology, bad input."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import devoevo_gym  # noqa: F401  (registers the ids)
+from devoevo_gym import Morphology
+from devoevo_gym.envs import StarfishGaitVectorEnv, StarfishVectorEnv
+from devoevo_gym.envs.starfish import OBS_SIZE, make_world, run_gaits
+from devoevo_gym.robots import starfish as sf
+
+GAIT, CLOSED = "DevoEvo/StarfishGait-v0", "DevoEvo/Starfish-v0"
+
+
+@pytest.mark.parametrize("env_id", [GAIT, CLOSED])
+def test_gymnasium_env_checker(env_id):
+    env = gym.make(env_id)
+    check_env(env.unwrapped, skip_render_check=False)
+
+
+@pytest.mark.parametrize("env_id", [GAIT, CLOSED])
+def test_sb3_env_checker(env_id):
+    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    sb3_env_checker.check_env(gym.make(env_id).unwrapped, warn=True)
+
+
+def test_make_vec_uses_the_batched_entry_point():
+    assert isinstance(gym.make_vec(GAIT, num_envs=3), StarfishGaitVectorEnv)
+    assert isinstance(gym.make_vec(CLOSED, num_envs=3), StarfishVectorEnv)
+
+
+def single_fitness(genotype, seed, morphology=None):
+    env = gym.make(GAIT)
+    if morphology is not None:
+        env.unwrapped.set_morphology(morphology)
+    env.reset(seed=seed)
+    _, reward, terminated, truncated, info = env.step(genotype)
+    assert terminated and not truncated
+    return reward
+
+
+@pytest.mark.parametrize("num_envs", [1, 20, 64])
+def test_vector_env_is_bit_identical_to_single_envs(num_envs, rng):
+    genotypes = rng.random((num_envs, sf.N_GENES)).astype(np.float32)
+    vec = gym.make_vec(GAIT, num_envs=num_envs)
+    vec.reset(seed=100)
+    _, rewards, terminated, _, info = vec.step(genotypes)
+    assert terminated.all() and info["finite"].all()
+    for i in {0, num_envs // 2, num_envs - 1}:
+        assert rewards[i] == single_fitness(genotypes[i], 100 + i)
+
+
+def test_seeds_change_the_motor_noise_only(rng):
+    genotype = rng.random(sf.N_GENES).astype(np.float32)
+    a, b = single_fitness(genotype, 1), single_fitness(genotype, 2)
+    assert a != b and a == single_fitness(genotype, 1)
+    quiet = gym.make(GAIT, motor_noise=False)
+    quiet.reset(seed=1)
+    q1 = quiet.step(genotype)[1]
+    quiet.reset(seed=2)
+    assert quiet.step(genotype)[1] == q1
+
+
+def test_vector_env_same_step_autoreset_draws_new_noise(rng):
+    genotypes = rng.random((4, sf.N_GENES)).astype(np.float32)
+    vec = gym.make_vec(GAIT, num_envs=4)
+    vec.reset(seed=0)
+    first = vec.step(genotypes)[1]
+    second = vec.step(genotypes)[1]
+    assert not np.array_equal(first, second)
+    # equals a single env's second episode
+    env = gym.make(GAIT)
+    env.reset(seed=2)
+    env.step(genotypes[2])
+    env.reset()
+    assert env.step(genotypes[2])[1] == second[2]
+
+
+def test_set_morphology_applies_at_next_reset(rng):
+    genotype = rng.random(sf.N_GENES).astype(np.float32)
+    env = gym.make(GAIT)
+    obs, _ = env.reset(seed=3)
+    assert np.allclose(obs, [1, 1, 1, 1])
+    env.unwrapped.set_morphology(Morphology(size=0.5, stiffness=0.25, mass=0.125))
+    obs, _, _, _, _ = env.step(genotype)
+    assert np.allclose(obs, [1, 1, 1, 1])            # not before the next reset
+    obs, _ = env.reset(seed=3)
+    assert np.allclose(obs, [0.5, 0.25, 0.125, 1])
+    assert env.step(genotype)[1] == single_fitness(genotype, 3, Morphology(0.5, 0.25, 0.125))
+
+    vec = gym.make_vec(GAIT, num_envs=3)
+    vec.reset(seed=0)
+    vec.unwrapped.set_morphology(Morphology(size=2.0), indices=[1])
+    obs = vec.step(np.tile(genotype, (3, 1)))[0]
+    assert obs[:, 0].tolist() == [1.0, 2.0, 1.0]
+
+
+def test_a_diverged_robot_gets_a_finite_reward_and_leaves_others_alone(rng):
+    genotypes = rng.random((3, sf.N_GENES))
+    keys = [11, 12, 13]
+    clean = run_gaits(make_world([Morphology()] * 3, keys), genotypes)
+    world = make_world([Morphology()] * 3, keys)
+    world.vel[0, 5, 1] = np.nan                        # robot 1 blows up
+    broken = run_gaits(world, genotypes)
+    assert broken["finite"].tolist() == [True, False, True]
+    assert broken["fitness"][1] == 0.0 and np.isfinite(broken["fitness"]).all()
+    assert broken["fitness"][0] == clean["fitness"][0]
+    assert broken["fitness"][2] == clean["fitness"][2]
+
+
+@pytest.mark.parametrize("bad, message", [
+    (np.zeros(23), "shape"),
+    (np.full(24, np.nan), "NaN"),
+    (np.r_[np.zeros(23), 1.5], r"\[0, 1\]"),
+    (np.r_[np.zeros(23), -0.1], r"\[0, 1\]"),
+    (np.r_[np.zeros(23), np.inf], "inf"),
+])
+def test_gait_env_rejects_bad_actions(bad, message):
+    env = gym.make(GAIT)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=message):
+        env.step(bad)
+    vec = gym.make_vec(GAIT, num_envs=2)
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match=message):
+        vec.step(np.stack([bad, bad]) if bad.shape == (24,) else np.zeros((2, 23)))
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(size=0), "size"), (dict(size=-1), "size"), (dict(stiffness=0), "stiffness"),
+    (dict(mass=-0.5), "mass"), (dict(mass=float("nan")), "mass"), (dict(gravity=-1), "gravity"),
+])
+def test_bad_morphologies_are_rejected(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        Morphology(**kwargs)
+    env = gym.make(GAIT)
+    with pytest.raises(ValueError):
+        env.unwrapped.set_morphology(kwargs)
+
+
+def test_closed_loop_episode(rng):
+    env = gym.make(CLOSED)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (OBS_SIZE,) and obs.dtype == np.float32
+    assert obs[432] ** 2 + obs[433] ** 2 == pytest.approx(1.0, abs=1e-6)
+    x = env.unwrapped.state.x[0]
+    total, steps = 0.0, 0
+    truncated = terminated = False
+    while not (truncated or terminated):
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, 12).astype(np.float32))
+        total += reward
+        steps += 1
+    assert truncated and not terminated and steps == 1012
+    assert total == pytest.approx(env.unwrapped.state.x[0] - x, abs=1e-6)
+    assert obs[435] == pytest.approx(1.0)
+
+
+def test_closed_loop_rejects_nan_and_clips_out_of_box():
+    env = gym.make(CLOSED)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.full(12, np.nan))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(13))
+    a = env.unwrapped
+    a.reset(seed=5)
+    big = a.step(np.full(12, 5.0, dtype=np.float32))
+    a.reset(seed=5)
+    clipped = a.step(np.full(12, 1.0, dtype=np.float32))
+    assert np.array_equal(big[0], clipped[0])
+
+
+def test_closed_loop_vector_env_matches_single_envs(rng):
+    n = 3
+    vec = gym.make_vec(CLOSED, num_envs=n, frame_skip=500)   # short episodes: 21 steps
+    singles = [gym.make(CLOSED, frame_skip=500) for _ in range(n)]
+    vobs, _ = vec.reset(seed=7)
+    sobs = [e.reset(seed=7 + i)[0] for i, e in enumerate(singles)]
+    assert np.array_equal(vobs, np.stack(sobs))
+    done = np.zeros(n, bool)
+    for t in range(30):                                      # crosses an autoreset
+        actions = rng.uniform(-1, 1, (n, 12)).astype(np.float32)
+        vobs, vrew, vterm, vtrunc, _ = vec.step(actions)
+        for i, e in enumerate(singles):
+            if done[i]:
+                obs, _ = e.reset()
+                rew, term, trunc = 0.0, False, False
+            else:
+                obs, rew, term, trunc, _ = e.step(actions[i])
+            assert np.array_equal(vobs[i], obs), (t, i)
+            assert vrew[i] == rew and vterm[i] == term and vtrunc[i] == trunc
+        done = vterm | vtrunc
+
+
+def test_rendering_and_video(tmp_path, rng):
+    from devoevo_gym.rendering import record_gait, save_video
+
+    env = gym.make(CLOSED, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (400, 640, 3) and frame.dtype == np.uint8
+    # the robot is drawn: the frame is not just sky and ground
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 4
+    info = record_gait(rng.random(sf.N_GENES), tmp_path / "gait.mp4", seed=1)
+    assert (tmp_path / "gait.mp4").stat().st_size > 10_000
+    assert set(info) >= {"distance", "revolutions", "rolled", "finite", "diverged"}
+    save_video([frame] * 5, tmp_path / "still.gif", fps=5)
+    assert (tmp_path / "still.gif").stat().st_size > 1000
