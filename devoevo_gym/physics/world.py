@@ -14,7 +14,10 @@ import numpy as np
 
 from devoevo_gym.physics.kernel import simulate
 
-LANE_WIDTH = 8  # float64 lanes of an AVX-512 register: batches are padded to it
+# Batches are padded to a multiple of this many lanes (float64 in a 256-bit
+# register, the width LLVM vectorises with here), so no lane runs through a
+# scalar remainder loop; fewer bodies than that are simulated unpadded.
+LANE_WIDTH = 4
 
 
 @dataclass
@@ -85,9 +88,11 @@ def soft_constraint(stiffness, damping_ratio, inv_mass_a, inv_mass_b, dt):
 class World:
     """A batch of bodies of one topology, simulated together.
 
-    Lanes ``0 .. n_bodies-1`` are the bodies given; the batch is padded with
-    copies of the first body up to a multiple of :data:`LANE_WIDTH` so the
-    kernel runs full vector registers.  Padding lanes are simulated and ignored.
+    Lanes ``0 .. n_bodies-1`` are the bodies given; a batch of at least
+    :data:`LANE_WIDTH` bodies is padded with copies of the first body up to a
+    multiple of it so the kernel runs full vector registers.  Padding lanes are
+    simulated and ignored.  Lanes never interact: a body's trajectory is the
+    same, bit for bit, whatever the batch it is simulated in.
 
     :param bodies: bodies of identical topology.
     :param gravity: (n_bodies,) gravity magnitude (m/s^2), along -up.
@@ -105,7 +110,7 @@ class World:
             if not first.same_topology(body):
                 raise ValueError("all bodies of a World must share one topology")
         self.n_bodies = len(bodies)
-        width = -(-self.n_bodies // LANE_WIDTH) * LANE_WIDTH
+        width = self.n_bodies if self.n_bodies < LANE_WIDTH else -(-self.n_bodies // LANE_WIDTH) * LANE_WIDTH
         lanes = bodies + [first] * (width - self.n_bodies)
         self.dt = float(dt)
         self.restitution = float(restitution)
