@@ -1,0 +1,117 @@
+"""Schedules, their string form, and the MorphologySchedule wrappers."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import devoevo_gym  # noqa: F401
+from devoevo_gym import Morphology
+from devoevo_gym.development import Adult, Compose, Linear, MuscleModel, parse_schedule
+from devoevo_gym.wrappers import MorphologySchedule, MorphologyScheduleVector
+
+starts = st.floats(0.1, 8.0, allow_nan=False)
+lengths = st.integers(2, 5000)
+characteristics = st.sampled_from(["size", "stiffness", "mass", "gravity"])
+
+
+@settings(max_examples=60, deadline=None)
+@given(characteristics, starts, lengths)
+def test_linear_properties(name, start, length):
+    s = Linear(name, start, length)
+    assert getattr(s(1), name) == pytest.approx(start)
+    assert getattr(s(length), name) == 1.0
+    assert getattr(s(length + 1234), name) == 1.0
+    values = [getattr(s(g), name) for g in np.linspace(1, length, 50).astype(int)]
+    steps = np.diff(values)
+    assert (steps >= 0).all() if start <= 1 else (steps <= 0).all()
+    others = set(["size", "stiffness", "mass", "gravity"]) - {name}
+    assert all(getattr(s(7), o) == 1.0 for o in others)
+
+
+@settings(max_examples=60, deadline=None)
+@given(starts, lengths, st.integers(1, 6000))
+def test_muscle_model_is_s_s2_s3(start, length, generation):
+    m = MuscleModel(start, length)(generation)
+    assert m.stiffness == pytest.approx(m.size ** 2)
+    assert m.mass == pytest.approx(m.size ** 3)
+    assert m.gravity == 1.0
+
+
+def test_paper_numbers():
+    s = parse_schedule("muscle:0.5@2000")
+    assert s(1) == Morphology(0.5, 0.25, 0.125)
+    assert s(2000) == Morphology() and s(4000) == Morphology()
+    assert s(1000).size == pytest.approx(0.5 + 0.5 * 999 / 1999)
+    assert parse_schedule("adult")(1) == Morphology()
+    assert parse_schedule("stiffness:4")(1).stiffness == 4.0
+    assert parse_schedule("mass:0.125").length == 2000
+
+
+def test_composition():
+    s = parse_schedule("size:0.5@2000+mass:0.125@1000")
+    assert isinstance(s, Compose)
+    assert s(1) == Morphology(size=0.5, mass=0.125)
+    assert s(1000) == Morphology(size=s(1000).size, mass=1.0)
+    assert s(2000) == Morphology()
+    assert s.spec == "size:0.5@2000+mass:0.125@1000"
+    assert parse_schedule(s.spec) == s
+
+
+@pytest.mark.parametrize("text", ["muscle:0.5@2000", "adult", "gravity:0.125@500", "stiffness:4@0"])
+def test_spec_round_trip(text):
+    assert parse_schedule(text).spec == parse_schedule(parse_schedule(text).spec).spec
+
+
+@pytest.mark.parametrize("text, message", [
+    ("", "non-empty"), ("muscel:0.5", "unknown characteristic"), ("size", "start value"),
+    ("size:abc", "not a number"), ("size:0.5@x", "not an integer"), ("size:0.5@-3", "length"),
+    ("size:0", "> 0"), ("mass:-1", "> 0"), ("gravity:-0.5", ">= 0"), ("adult:2", "adult"),
+    ("adult+size:0.5", "adult"), ("size:0.5@@2", "not an integer"), ("size:nan", "finite"),
+    ("size:0.5 mass:1", "not a number"),
+])
+def test_malformed_schedules(text, message):
+    with pytest.raises(ValueError, match=message):
+        parse_schedule(text)
+
+
+def test_bad_generations():
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError):
+            Adult()(bad)
+
+
+def test_wrapper_inside_a_gym_make_stack():
+    env = gym.make("DevoEvo/StarfishGait-v0")              # OrderEnforcing, PassiveEnvChecker, ...
+    env = gym.wrappers.RecordEpisodeStatistics(env)
+    env = MorphologySchedule(env, "muscle:0.5@11")
+    obs, _ = env.reset(seed=0)
+    assert np.allclose(obs, [0.5, 0.25, 0.125, 1.0])
+    env.set_generation(11)
+    obs, _ = env.reset()
+    assert np.allclose(obs, [1, 1, 1, 1])
+    # reachable from outside a further wrapper through the stack
+    outer = gym.wrappers.ClipReward(env, -1000, 1000)
+    outer.get_wrapper_attr("set_generation")(1)
+    assert np.allclose(outer.reset()[0], [0.5, 0.25, 0.125, 1.0])
+
+
+def test_wrapper_advances_by_itself():
+    env = MorphologySchedule(gym.make("DevoEvo/StarfishGait-v0"), "size:0.5@3", episodes_per_generation=2)
+    sizes = [env.reset(seed=i)[0][0] for i in range(6)]
+    assert sizes == [0.5, 0.5, 0.75, 0.75, 1.0, 1.0]
+
+
+def test_vector_wrapper():
+    vec = MorphologyScheduleVector(gym.make_vec("DevoEvo/StarfishGait-v0", num_envs=3), "mass:0.125@5",
+                                   episodes_per_generation=6)
+    obs, _ = vec.reset(seed=0)
+    assert np.allclose(obs[:, 2], 0.125)
+    genotypes = np.full((3, 24), 0.5, np.float32)
+    obs = vec.step(genotypes)[0]           # 3 episodes ended: still generation 1
+    assert vec.generation == 1
+    vec.step(genotypes)                    # 6 episodes: generation 2 from the next reset
+    assert vec.generation == 2
+    vec.set_generation(5)
+    assert np.allclose(vec.step(genotypes)[0][:, 2], 1.0)
