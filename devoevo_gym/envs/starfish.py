@@ -54,11 +54,20 @@ def diverged_lanes(world: World) -> np.ndarray:
     return ~(world.finite() & bounded)
 
 
-def run_gaits(world: World, genotypes, on_frame=None) -> dict:
+def episode_steps(episode_time: float) -> int:
+    """Physics steps of an episode of ``episode_time`` seconds (settling included)."""
+    if not (isinstance(episode_time, (int, float)) and math.isfinite(episode_time)) or episode_time <= sf.SETTLE_TIME:
+        raise ValueError(f"episode_time must be a number of seconds > the settling time "
+                         f"{sf.SETTLE_TIME:.2f} s, got {episode_time!r}")
+    return round(episode_time / sf.DT)
+
+
+def run_gaits(world: World, genotypes, on_frame=None, steps: int = sf.EPISODE_STEPS) -> dict:
     """Simulate whole gait episodes (settling then actuation) for every lane.
 
     :param genotypes: (n_bodies, 24) normalised genotypes (validated).
     :param on_frame: called with the world every FRAME_STEPS steps (rendering).
+    :param steps: episode length in physics steps (60 s by default).
     :returns: arrays (n_bodies,): fitness, distance, revolutions, rolled, finite.
     """
     amplitude, phase = sf.decode(genotypes)
@@ -66,10 +75,10 @@ def run_gaits(world: World, genotypes, on_frame=None) -> dict:
         raise ValueError(f"expected {world.n_bodies} genotypes, got {amplitude.shape[0]}")
     world.set_gait(sf.muscle_channels(amplitude.T), sf.muscle_channels(phase.T))
     if on_frame is None:
-        stops = [sf.SETTLE_STEPS, sf.EPISODE_STEPS]
+        stops = [sf.SETTLE_STEPS, steps]
     else:
         on_frame(world)
-        stops = sorted(set(range(FRAME_STEPS, sf.EPISODE_STEPS + 1, FRAME_STEPS)) | {sf.SETTLE_STEPS})
+        stops = sorted(set(range(FRAME_STEPS, steps + 1, FRAME_STEPS)) | {sf.SETTLE_STEPS, steps})
     x0 = angle0 = None
     for stop in stops:
         world.run(stop - world.step)
@@ -187,6 +196,7 @@ class StarfishGaitEnv(gym.Env):
     |---------------|--------------|-------------------------------------------|
     | morphology    | adult        | a ``Morphology`` (or dict / 4-sequence)   |
     | motor_noise   | True         | False switches the motor noise off        |
+    | episode_time  | 60.0         | episode length in s (settling included)   |
     | render_mode   | None         | "rgb_array" or "human"                    |
 
     ``set_morphology(m)`` changes the morphology from the next ``reset``.
@@ -202,7 +212,9 @@ class StarfishGaitEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": RENDER_FPS}
 
-    def __init__(self, morphology=None, motor_noise: bool = True, render_mode=None):
+    def __init__(self, morphology=None, motor_noise: bool = True, episode_time: float = sf.EPISODE_TIME,
+                 render_mode=None):
+        self.steps = episode_steps(episode_time)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; use one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
@@ -242,7 +254,7 @@ class StarfishGaitEnv(gym.Env):
                 if self._viewer is not None:
                     self._viewer.show(frame)
 
-        result = run_gaits(world, genotype, on_frame)
+        result = run_gaits(world, genotype, on_frame, self.steps)
         self._key = None    # one step per episode
         info = {k: (bool(v[0]) if v.dtype == bool else float(v[0])) for k, v in result.items() if k != "fitness"}
         info["diverged"] = not info["finite"]
@@ -322,11 +334,13 @@ class StarfishGaitVectorEnv(_StarfishVectorBase):
 
     metadata = {"render_modes": [], "render_fps": RENDER_FPS, "autoreset_mode": AutoresetMode.SAME_STEP}
 
-    def __init__(self, num_envs: int = 1, morphology=None, motor_noise: bool = True, render_mode=None):
+    def __init__(self, num_envs: int = 1, morphology=None, motor_noise: bool = True,
+                 episode_time: float = sf.EPISODE_TIME, render_mode=None):
         if render_mode is not None:
             raise ValueError("StarfishGaitVectorEnv does not render; use the single env or "
                              "devoevo_gym.rendering.record_gait for videos")
         super().__init__(num_envs, morphology, motor_noise)
+        self.steps = episode_steps(episode_time)
         self.render_mode = None
         self.single_observation_space = MORPHOLOGY_SPACE
         self.single_action_space = GENOTYPE_SPACE
@@ -349,7 +363,7 @@ class StarfishGaitVectorEnv(_StarfishVectorBase):
         genotypes = _check_action_array(actions, self.action_space.shape, "StarfishGait vector env")
         genotypes = sf.check_genotypes(genotypes)
         world = make_world(self.morphologies, self._keys, sf.MOTOR_NOISE_STD * self.motor_noise)
-        result = run_gaits(world, genotypes)
+        result = run_gaits(world, genotypes, steps=self.steps)
         final_obs = self._observations()
         n = self.num_envs
         infos = {k: result[k] for k in ("distance", "revolutions", "rolled", "finite")}

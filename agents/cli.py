@@ -1,0 +1,221 @@
+"""The ``devoevo`` command: evolve, status, plot.
+
+    devoevo evolve --schedule muscle:0.5@2000 --generations 4000 --seeds 1-100 \\
+                   --population 5+15 --out runs/muscle0.5 [--workers 2]
+    devoevo evolve --config experiment.toml      # several conditions, one figure
+    devoevo status runs/muscle0.5
+    devoevo plot runs/adult runs/muscle0.5 --out fitness.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tomllib
+from pathlib import Path
+
+from agents.records import RunFolderError
+from agents.runner import RunConfig, parse_population, run_state
+from devoevo_gym.development import parse_schedule
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one line: ``devoevo: error: ...`` and exit code 2."""
+
+    def error(self, message):
+        sys.stderr.write(f"devoevo: error: {message}\n")
+        sys.exit(2)
+
+
+def parse_seeds(text) -> list[int]:
+    """``"1-100"``, ``"1,4,9"``, ``"7"`` or a list -> sorted unique seeds (>= 0)."""
+    if isinstance(text, (list, tuple)):
+        seeds = [int(s) for s in text]
+    else:
+        seeds = []
+        for part in str(text).split(","):
+            part = part.strip()
+            try:
+                if "-" in part:
+                    a, b = (int(x) for x in part.split("-"))
+                    if b < a:
+                        raise ValueError
+                    seeds.extend(range(a, b + 1))
+                else:
+                    seeds.append(int(part))
+            except ValueError:
+                raise ValueError(f"seeds must look like 1-100 or 1,4,9, got {text!r}") from None
+    if not seeds or min(seeds) < 0:
+        raise ValueError(f"seeds must be integers >= 0, got {text!r}")
+    return sorted(set(seeds))
+
+
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def run_dir_name(seed: int) -> str:
+    return f"seed_{seed:04d}"
+
+
+def condition_tasks(out, schedule, generations, seeds, population, optimizer="mu-lambda",
+                    checkpoint_every=50, condition=None, optimizer_kwargs=None, episode_time=None):
+    """The (RunConfig, run_dir) of every seed of one condition."""
+    out = Path(out)
+    kwargs = dict(optimizer_kwargs or {})
+    if optimizer == "mu-lambda":
+        kwargs.update(parse_population(population))
+    name = condition or out.name
+    env_kwargs = {} if episode_time is None else {"episode_time": float(episode_time)}
+    return [(RunConfig(seed=s, generations=generations, schedule=schedule, optimizer=optimizer,
+                       optimizer_kwargs=kwargs, checkpoint_every=checkpoint_every, condition=name,
+                       env_kwargs=env_kwargs),
+             out / run_dir_name(s)) for s in seeds]
+
+
+def load_experiment(path) -> dict:
+    """An experiment file (TOML or JSON): shared settings and ``[conditions] name = "schedule"``."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValueError(f"cannot read experiment file {path}: {exc.strerror}") from None
+    try:
+        spec = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    if not isinstance(spec.get("conditions"), dict) or not spec["conditions"]:
+        raise ValueError(f"{path}: needs a [conditions] table of name = \"schedule\"")
+    known = {"out", "generations", "seeds", "population", "optimizer", "checkpoint_every", "episode_time",
+             "conditions"}
+    unknown = set(spec) - known
+    if unknown:
+        raise ValueError(f"{path}: unknown settings {sorted(unknown)}; known: {sorted(known)}")
+    for key in ("out", "generations", "seeds"):
+        if key not in spec:
+            raise ValueError(f"{path}: missing setting {key!r}")
+    return spec
+
+
+def cmd_evolve(args) -> int:
+    from agents.analysis import plot_fitness
+    from agents.executors import run_many
+
+    if args.config:
+        spec = load_experiment(args.config)
+        out = Path(args.out or spec["out"])
+        seeds = parse_seeds(spec["seeds"])
+        tasks, dirs = [], []
+        for name, schedule in spec["conditions"].items():
+            parse_schedule(schedule)
+            tasks += condition_tasks(out / name, schedule, int(spec["generations"]), seeds,
+                                     spec.get("population", "5+15"), spec.get("optimizer", "mu-lambda"),
+                                     int(spec.get("checkpoint_every", 50)), name,
+                                     episode_time=spec.get("episode_time"))
+            dirs.append(out / name)
+    else:
+        missing = [flag for flag, v in (("--schedule", args.schedule), ("--generations", args.generations),
+                                        ("--seeds", args.seeds), ("--out", args.out)) if v is None]
+        if missing:
+            raise ValueError(f"evolve needs {', '.join(missing)} (or --config FILE)")
+        out = Path(args.out)
+        tasks = condition_tasks(out, args.schedule, args.generations, parse_seeds(args.seeds),
+                                args.population, args.optimizer, args.checkpoint_every,
+                                episode_time=args.episode_time)
+        dirs = [out]
+    run_many(tasks, executor=args.executor, workers=args.workers, address=args.address, quiet=args.quiet)
+    figure = out / "_figures" / "fitness.png"     # "_": skipped by Parquet readers
+    plot_fitness(dirs, figure)
+    print(f"records: {', '.join(str(d) for d in dirs)}\nfigure: {figure}")
+    return 0
+
+
+def _condition_dirs(path: Path):
+    """A condition folder (holding seed_* runs) or an experiment folder (holding conditions)."""
+    if any(p.name.startswith("seed_") for p in path.iterdir() if p.is_dir()):
+        return [path]
+    return sorted(p for p in path.iterdir() if p.is_dir() and any(q.name.startswith("seed_") for q in p.iterdir()))
+
+
+def cmd_status(args) -> int:
+    for path in map(Path, args.dirs):
+        if not path.is_dir():
+            raise ValueError(f"{path} is not a folder")
+        conditions = _condition_dirs(path)
+        if not conditions:
+            print(f"{path}: no runs")
+        for cond in conditions:
+            runs = sorted(p for p in cond.iterdir() if p.is_dir() and p.name.startswith("seed_"))
+            states = [run_state(r) for r in runs]
+            finished = sum(s["done"] for s in states)
+            gens = sum(s["checkpointed"] for s in states)
+            total = sum(s["generations"] or 0 for s in states)
+            best = [s["best_fitness"] for s in states if s["best_fitness"] is not None]
+            left = [r.name for r, s in zip(runs, states) if not s["done"]]
+            print(f"{cond}: {finished}/{len(runs)} runs done, {gens}/{total} generations checkpointed"
+                  + (f", best fitness {max(best):.2f}" if best else "")
+                  + (f"; left: {', '.join(left[:10])}{' ...' if len(left) > 10 else ''}" if left else ""))
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from agents.analysis import plot_fitness
+
+    out = plot_fitness([Path(d) for d in args.dirs], args.out)
+    print(f"figure: {out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="devoevo", description="Developmental evolution of soft robots.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    evolve = sub.add_parser("evolve", help="run (or resume) evolutionary runs")
+    evolve.add_argument("--config", help="experiment file (TOML/JSON) with several conditions")
+    evolve.add_argument("--schedule", help="developmental schedule, e.g. adult, muscle:0.5@2000")
+    evolve.add_argument("--generations", type=_positive_int)
+    evolve.add_argument("--seeds", help="e.g. 1-100 or 1,4,9 (paired across conditions)")
+    evolve.add_argument("--population", default="5+15", help="PARENTS+CHILDREN (default 5+15)")
+    evolve.add_argument("--optimizer", default="mu-lambda", help="mu-lambda, cma, or module:Class")
+    evolve.add_argument("--out", help="condition folder (one seed_XXXX run folder per seed)")
+    evolve.add_argument("--checkpoint-every", type=_positive_int, default=50)
+    evolve.add_argument("--episode-time", type=float, help="episode length in s (default 60, as the paper)")
+    evolve.add_argument("--workers", type=_positive_int, default=1, help="parallel runs")
+    evolve.add_argument("--executor", choices=["local", "ray"], default="local")
+    evolve.add_argument("--address", help="Ray cluster address (default: start a local one)")
+    evolve.add_argument("--quiet", action="store_true", help="no progress bar")
+    evolve.set_defaults(func=cmd_evolve)
+
+    status = sub.add_parser("status", help="what is done and what is left")
+    status.add_argument("dirs", nargs="+")
+    status.set_defaults(func=cmd_status)
+
+    plot = sub.add_parser("plot", help="mean best fitness over generations, one curve per condition")
+    plot.add_argument("dirs", nargs="+", help="condition folders")
+    plot.add_argument("--out", default="fitness.png")
+    plot.set_defaults(func=cmd_plot)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, RunFolderError, FileNotFoundError) as exc:
+        sys.stderr.write(f"devoevo: error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("devoevo: interrupted; rerun the same command to resume\n")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,157 @@
+"""Running many runs (seeds x conditions): in-process, a local process pool, or Ray.
+
+Every run is deterministic given its config, so the executor and the number
+of workers change how long an experiment takes, never its records.  Progress
+is read from the run folders (``_progress.json``), the same way for every
+executor, including Ray workers on other machines sharing the folder.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from multiprocessing import get_context
+from pathlib import Path
+
+from agents.runner import RunConfig, run_evolution, run_state
+
+POLL_S = 0.5
+
+
+def _run_task(config_dict: dict, run_dir: str) -> str:
+    run_evolution(RunConfig.from_dict(config_dict), run_dir)
+    return run_dir
+
+
+class _Progress:
+    """A tqdm bar over all generations of all runs, fed by the run folders."""
+
+    def __init__(self, tasks, quiet: bool):
+        self.tasks = tasks
+        self.total = sum(c.generations for c, _ in tasks)
+        self.quiet = quiet
+        self.start = time.perf_counter()
+        self.bar = None
+        self.initial = self._generations_done()
+        if not quiet:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=self.total, initial=self.initial, unit="gen", dynamic_ncols=True,
+                            desc="evolve", smoothing=0.1)
+
+    def _generations_done(self):
+        done = 0
+        for config, run_dir in self.tasks:
+            try:
+                done += min(run_state(run_dir)["generation"], config.generations)
+            except Exception:  # noqa: BLE001  (a folder being written; counted next time)
+                pass
+        return done
+
+    def update(self, runs_done: int, population: int):
+        if self.bar is None:
+            return
+        done = self._generations_done()
+        best = []
+        for _, run_dir in self.tasks:
+            try:
+                b = run_state(run_dir)["best_fitness"]
+            except Exception:  # noqa: BLE001
+                b = None
+            if b is not None:
+                best.append(b)
+        elapsed = time.perf_counter() - self.start
+        rate = (done - self.initial) * population / elapsed if elapsed > 0 else 0.0
+        self.bar.n = done
+        self.bar.set_postfix_str(f"runs {runs_done}/{len(self.tasks)}, best {max(best) if best else float('nan'):.1f}, "
+                                 f"{rate:.0f} evals/s")
+        self.bar.refresh()
+
+    def close(self, runs_done):
+        self.update(runs_done, 0)
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _population(config: RunConfig) -> int:
+    kw = config.optimizer_kwargs
+    return int(kw.get("mu", 0) + kw.get("lam", 0)) or int(kw.get("popsize", 1))
+
+
+def run_many(tasks, executor: str = "local", workers: int = 1, address: str | None = None,
+             quiet: bool = False) -> list[Path]:
+    """Run every (RunConfig, run_dir) task; resumes those already started.
+
+    :param executor: ``"local"`` (process pool; in-process for 1 worker) or ``"ray"``.
+    :param workers: parallel runs (local), or CPUs of a new local Ray cluster.
+    :param address: Ray cluster address (``ray.init(address=...)``); None
+        starts a local cluster bound to this machine.
+    """
+    tasks = [(c, str(d)) for c, d in tasks]
+    if int(workers) < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    pending = []
+    for config, run_dir in tasks:
+        if run_state(run_dir)["done"]:
+            run_evolution(config, run_dir)      # checks config and records; nothing left to run
+        else:
+            pending.append((config, run_dir))
+    progress = _Progress(tasks, quiet)
+    population = _population(tasks[0][0]) if tasks else 0
+    done = len(tasks) - len(pending)
+    try:
+        if executor == "local" and workers == 1:
+            for config, run_dir in pending:
+                last = [0.0]
+
+                def tick(*_):
+                    if time.perf_counter() - last[0] > POLL_S:
+                        last[0] = time.perf_counter()
+                        progress.update(done, population)
+                run_evolution(config, run_dir, on_generation=tick)
+                done += 1
+        elif executor == "local":
+            with ProcessPoolExecutor(max_workers=int(workers), mp_context=get_context("spawn")) as pool:
+                futures = {pool.submit(_run_task, c.to_dict(), d) for c, d in pending}
+                while futures:
+                    finished, futures = wait(futures, timeout=POLL_S, return_when=FIRST_COMPLETED)
+                    for f in finished:
+                        f.result()
+                        done += 1
+                    progress.update(done, population)
+        elif executor == "ray":
+            done += _run_ray(pending, workers, address, lambda n: progress.update(done + n, population))
+        else:
+            raise ValueError(f"unknown executor {executor!r}; use 'local' or 'ray'")
+    finally:
+        progress.close(done)
+    return [Path(d) for _, d in tasks]
+
+
+def _run_ray(pending, workers, address, on_poll) -> int:
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("the Ray executor needs ray: pip install 'devoevo-gym[ray]'") from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            # a private local cluster: dashboard off, services on localhost only
+            ray.init(num_cpus=int(workers), include_dashboard=False, log_to_driver=False,
+                     _node_ip_address="127.0.0.1")
+    try:
+        remote = ray.remote(num_cpus=1)(_run_task)
+        refs = [remote.remote(c.to_dict(), d) for c, d in pending]
+        finished = 0
+        while refs:
+            ready, refs = ray.wait(refs, num_returns=len(refs), timeout=POLL_S)
+            for r in ready:
+                ray.get(r)
+                finished += 1
+            on_poll(finished)
+        return finished
+    finally:
+        if started_here:
+            ray.shutdown()

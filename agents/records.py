@@ -1,0 +1,136 @@
+"""Run folders: config, checkpoints and Parquet records, written atomically.
+
+One folder per run (one seed of one condition)::
+
+    seed_0001/
+      _config.json        the run's full config and the package version
+      _checkpoint.json    last checkpointed generation, optimiser state, record files
+      _log.jsonl          timings (wall clock lives here, never in the records)
+      _progress.json      latest generation and best fitness, for progress bars
+      gen-000001-000050.parquet, gen-000051-000100.parquet, ...
+
+Files starting with ``_`` or ``.`` are skipped by Parquet readers, so a whole
+experiment reads in one line: ``pandas.read_parquet("runs/muscle0.5")``.
+Nothing here is pickled: JSON and Parquet only.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+CONFIG = "_config.json"
+CHECKPOINT = "_checkpoint.json"
+LOG = "_log.jsonl"
+PROGRESS = "_progress.json"
+
+SCHEMA = pa.schema([
+    ("seed", pa.int64()),
+    ("generation", pa.int64()),
+    ("index", pa.int64()),            # position of the member in its generation
+    ("member", pa.int64()),           # unique id of the individual within the run
+    ("parent", pa.int64()),           # id of its parent (itself for a surviving parent), -1 for none
+    ("fitness", pa.float64()),
+    ("revolutions", pa.float64()),
+    ("rolled", pa.bool_()),
+    ("diverged", pa.bool_()),
+    ("size", pa.float64()),
+    ("stiffness", pa.float64()),
+    ("mass", pa.float64()),
+    ("gravity", pa.float64()),
+    ("genotype", pa.list_(pa.float64())),
+])
+
+
+class RunFolderError(RuntimeError):
+    """A run folder that cannot be used as it is (corrupt, or made by another config)."""
+
+
+def write_json_atomic(path: Path, data) -> None:
+    """Write JSON so that a reader (or a crash) sees the old file or the new one, never half."""
+    path = Path(path)
+    tmp = path.with_name("." + path.name + ".tmp")
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=1)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def read_json(path: Path, what: str):
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise RunFolderError(f"{path}: the {what} is corrupt ({exc}); delete the run folder to start it over") from None
+
+
+def chunk_name(first: int, last: int) -> str:
+    return f"gen-{first:06d}-{last:06d}.parquet"
+
+
+def write_chunk(run_dir: Path, rows: dict, first: int, last: int) -> str:
+    """Write records of generations first..last as one Parquet file, atomically."""
+    table = pa.Table.from_pydict(rows, schema=SCHEMA)
+    name = chunk_name(first, last)
+    tmp = Path(run_dir) / ("." + name + ".tmp")
+    pq.write_table(table, tmp)
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, Path(run_dir) / name)
+    return name
+
+
+def check_chunk(run_dir: Path, name: str, first: int, last: int, rows_per_generation=None) -> int:
+    """Verify a record file is readable and holds generations first..last; returns its row count."""
+    path = Path(run_dir) / name
+    try:
+        table = pq.read_table(path, columns=["generation"])
+    except Exception as exc:  # noqa: BLE001  (pyarrow raises several types for corrupt files)
+        raise RunFolderError(f"{path}: the records are unreadable ({exc}); "
+                             f"delete the run folder to start it over") from None
+    generations = np.asarray(table.column("generation"))
+    if len(generations) == 0 or generations.min() != first or generations.max() != last:
+        raise RunFolderError(f"{path}: the records do not hold generations {first}-{last}; "
+                             f"delete the run folder to start it over")
+    return len(generations)
+
+
+def empty_rows() -> dict:
+    return {name: [] for name in SCHEMA.names}
+
+
+def append_log(run_dir: Path, entry: dict) -> None:
+    with open(Path(run_dir) / LOG, "a") as f:
+        f.write(json.dumps(entry) + "\n")
+
+
+def load_records(*paths) -> "pandas.DataFrame":  # noqa: F821
+    """All records under the given run, condition or experiment folders, as one DataFrame.
+
+    A ``condition`` column names the folder each record came from when
+    several are given.
+    """
+    import pandas as pd
+
+    frames = []
+    for p in paths:
+        p = Path(p)
+        files = sorted(f for f in p.rglob("gen-*.parquet") if not f.name.startswith((".", "_")))
+        if not files:
+            raise FileNotFoundError(f"no records under {p}")
+        tables = []
+        for f in files:
+            try:
+                tables.append(pd.read_parquet(f))
+            except Exception as exc:  # noqa: BLE001
+                raise RunFolderError(f"{f}: the records are unreadable ({exc})") from None
+        frame = pd.concat(tables, ignore_index=True)
+        frame.insert(0, "condition", p.name)
+        frames.append(frame)
+    return pd.concat(frames, ignore_index=True)

@@ -1,0 +1,297 @@
+"""The evolution runner: one run = one seed of one condition, resumable at any moment.
+
+The runner owns the generation loop: set the generation on the schedule,
+ask the optimiser, evaluate the whole population in one batched vector-env
+call, tell, record.  Records and checkpoints go to the run folder (see
+:mod:`agents.records`); rerunning the same config on the same folder resumes
+from the last checkpoint and produces records identical to an uninterrupted
+run.
+
+Seeding (paired experiments as in the paper): the optimiser of run ``r`` is
+seeded with ``r``, so every condition starts from the same initial
+population; the motor noise of generation ``g`` comes from
+``SeedSequence([r, g])``, so it is the same in every condition and whatever
+the executor, worker count or resume point.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import devoevo_gym
+from agents import records
+from agents.base import Optimizer
+from devoevo_gym.development import parse_schedule
+from devoevo_gym.wrappers import MorphologyScheduleVector
+
+PROGRESS_EVERY_S = 1.0
+
+
+def optimizer_registry() -> dict:
+    """Built-in optimisers by name."""
+    from agents.mu_lambda import MuLambdaES
+
+    registry = {"mu-lambda": MuLambdaES}
+    try:
+        from agents.cma_es import CMAES
+        registry["cma"] = CMAES
+    except ImportError:
+        pass
+    return registry
+
+
+def resolve_optimizer(name: str):
+    """A built-in name (``mu-lambda``) or ``module:Class`` for your own optimiser."""
+    registry = optimizer_registry()
+    if name in registry:
+        return registry[name]
+    if ":" in name:
+        module_name, _, attr = name.partition(":")
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as exc:
+            raise ValueError(f"cannot import optimiser module {module_name!r}: {exc}") from None
+        try:
+            return getattr(module, attr)
+        except AttributeError:
+            raise ValueError(f"module {module_name!r} has no {attr!r}") from None
+    raise ValueError(f"unknown optimizer {name!r}; use one of {sorted(registry)} or module:Class")
+
+
+def parse_population(text) -> dict:
+    """``"5+15"`` -> ``{"mu": 5, "lam": 15}`` (parents + children)."""
+    if isinstance(text, dict):
+        return text
+    parts = str(text).split("+")
+    try:
+        mu, lam = (int(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"population must be PARENTS+CHILDREN such as 5+15, got {text!r}") from None
+    if mu < 1 or lam < 1:
+        raise ValueError(f"population needs at least 1 parent and 1 child, got {text!r}")
+    return {"mu": mu, "lam": lam}
+
+
+@dataclass
+class RunConfig:
+    """Everything that determines a run's records.
+
+    :param seed: the run's seed (paired across conditions).
+    :param generations: generations to run.
+    :param schedule: developmental schedule, compact string form.
+    :param optimizer: built-in name or ``module:Class``.
+    :param optimizer_kwargs: passed to the optimiser (e.g. ``{"mu": 5, "lam": 15}``).
+    :param env_id: a gait environment (one step = one episode per member).
+    :param env_kwargs: passed to ``gym.make_vec``.
+    :param checkpoint_every: generations between checkpoints (records are
+        written with each checkpoint; a kill loses at most this many).
+    :param condition: a name for the condition (informative).
+    """
+
+    seed: int
+    generations: int
+    schedule: str = "adult"
+    optimizer: str = "mu-lambda"
+    optimizer_kwargs: dict = field(default_factory=lambda: {"mu": 5, "lam": 15})
+    env_id: str = "DevoEvo/StarfishGait-v0"
+    env_kwargs: dict = field(default_factory=dict)
+    checkpoint_every: int = 50
+    condition: str = ""
+
+    def __post_init__(self):
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if not isinstance(self.generations, (int, np.integer)) or self.generations < 1:
+            raise ValueError(f"generations must be an integer >= 1, got {self.generations!r}")
+        if not isinstance(self.checkpoint_every, (int, np.integer)) or self.checkpoint_every < 1:
+            raise ValueError(f"checkpoint_every must be an integer >= 1, got {self.checkpoint_every!r}")
+        self.seed, self.generations, self.checkpoint_every = int(self.seed), int(self.generations), int(self.checkpoint_every)
+        self.schedule = parse_schedule(self.schedule).spec       # canonical form; raises on bad input
+        resolve_optimizer(self.optimizer)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "RunConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})
+
+    def make_optimizer(self, dim: int) -> Optimizer:
+        cls = resolve_optimizer(self.optimizer)
+        return cls(dim=dim, seed=self.seed, **self.optimizer_kwargs)
+
+
+def noise_seed(run_seed: int, generation: int) -> int:
+    """The vector env's reset seed for a generation: a function of (run seed, generation) only."""
+    return int(np.random.SeedSequence([run_seed, generation]).generate_state(1, np.uint32)[0])
+
+
+class Evaluator:
+    """Evaluates a population on a generation's morphology in one batched call."""
+
+    def __init__(self, config: RunConfig):
+        self.config = config
+        self.schedule = parse_schedule(config.schedule)
+        self._envs = {}
+
+    def _env(self, n: int):
+        if n not in self._envs:
+            vec = gym.make_vec(self.config.env_id, num_envs=n, **self.config.env_kwargs)
+            self._envs[n] = MorphologyScheduleVector(vec, self.schedule)
+        return self._envs[n]
+
+    @property
+    def dim(self) -> int:
+        return int(np.prod(self._env(1).single_action_space.shape))
+
+    def evaluate(self, genotypes: np.ndarray, generation: int, seed: int):
+        env = self._env(len(genotypes))
+        env.set_generation(generation)
+        env.reset(seed=seed)
+        _, fitness, _, _, info = env.step(genotypes.astype(np.float32))
+        return np.asarray(fitness, dtype=np.float64), info, env.morphology
+
+    def close(self):
+        for env in self._envs.values():
+            env.close()
+
+
+def run_evolution(config: RunConfig, run_dir, on_generation=None) -> Path:
+    """Run (or resume) one evolutionary run in ``run_dir``.
+
+    :param on_generation: optional callback ``(generation, best_fitness, evaluations)``.
+    :raises RunFolderError: if the folder holds another config or corrupt files.
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    start_generation, optimizer, chunks = _prepare(config, run_dir)
+    evaluator = Evaluator(config)
+    rows = records.empty_rows()
+    first = start_generation
+    eval_time, wall_start, last_progress = 0.0, time.perf_counter(), 0.0
+    evaluations = 0
+    try:
+        for generation in range(start_generation, config.generations + 1):
+            genotypes = optimizer.ask()
+            t0 = time.perf_counter()
+            fitness, info, morphology = evaluator.evaluate(genotypes, generation, noise_seed(config.seed, generation))
+            eval_time += time.perf_counter() - t0
+            optimizer.tell(genotypes, fitness)
+            evaluations += len(genotypes)
+            _append_rows(rows, config.seed, generation, optimizer, genotypes, fitness, info, morphology)
+            if on_generation is not None:
+                on_generation(generation, float(fitness.max()), evaluations)
+            now = time.perf_counter()
+            if now - last_progress > PROGRESS_EVERY_S or generation == config.generations:
+                records.write_json_atomic(run_dir / records.PROGRESS, {
+                    "generation": generation, "generations": config.generations,
+                    "best_fitness": float(fitness.max()), "evaluations": evaluations})
+                last_progress = now
+            if generation % config.checkpoint_every == 0 or generation == config.generations:
+                chunks.append(records.write_chunk(run_dir, rows, first, generation))
+                records.write_json_atomic(run_dir / records.CHECKPOINT, {
+                    "generation": generation, "optimizer": optimizer.state_dict(), "records": chunks})
+                wall = time.perf_counter() - wall_start
+                records.append_log(run_dir, {"generation": generation, "wall_s": round(wall, 4),
+                                             "evaluation_s": round(eval_time, 4), "evaluations": evaluations,
+                                             "time": time.time()})
+                rows, first = records.empty_rows(), generation + 1
+    finally:
+        evaluator.close()
+    return run_dir
+
+
+def _append_rows(rows, seed, generation, optimizer, genotypes, fitness, info, morphology):
+    n = len(genotypes)
+    rows["seed"].extend([seed] * n)
+    rows["generation"].extend([generation] * n)
+    rows["index"].extend(range(n))
+    rows["member"].extend(optimizer.member_ids.tolist())
+    rows["parent"].extend(optimizer.parent_ids.tolist())
+    rows["fitness"].extend(fitness.tolist())
+    rows["revolutions"].extend(np.asarray(info["revolutions"], dtype=float).tolist())
+    rows["rolled"].extend(np.asarray(info["rolled"], dtype=bool).tolist())
+    rows["diverged"].extend(np.asarray(info["diverged"], dtype=bool).tolist())
+    for name in ("size", "stiffness", "mass", "gravity"):
+        rows[name].extend([getattr(morphology, name)] * n)
+    rows["genotype"].extend(np.asarray(genotypes, dtype=np.float64).tolist())
+
+
+def run_state(run_dir) -> dict:
+    """What a run folder holds: generation reached, total, and whether it is done."""
+    run_dir = Path(run_dir)
+    config = records.read_json(run_dir / records.CONFIG, "config") if (run_dir / records.CONFIG).exists() else None
+    checkpoint = (records.read_json(run_dir / records.CHECKPOINT, "checkpoint")
+                  if (run_dir / records.CHECKPOINT).exists() else None)
+    progress = (records.read_json(run_dir / records.PROGRESS, "progress file")
+                if (run_dir / records.PROGRESS).exists() else None)
+    total = config["run"]["generations"] if config else None
+    done = checkpoint["generation"] if checkpoint else 0
+    return {"checkpointed": done, "generations": total, "done": bool(total and done >= total),
+            "generation": max(done, progress["generation"] if progress else 0),
+            "best_fitness": progress["best_fitness"] if progress else None}
+
+
+def _config_document(config: RunConfig) -> dict:
+    return {"run": config.to_dict(), "devoevo_gym_version": devoevo_gym.__version__}
+
+
+def _prepare(config: RunConfig, run_dir: Path):
+    """Check the folder, write or compare the config, load the checkpoint and drop stale records."""
+    config_path = run_dir / records.CONFIG
+    if config_path.exists():
+        stored = records.read_json(config_path, "config")
+        if not isinstance(stored, dict) or "run" not in stored:
+            raise records.RunFolderError(f"{config_path}: not a devoevo run config")
+        if stored["run"] != json.loads(json.dumps(config.to_dict())):
+            diffs = [f"{k}: {stored['run'].get(k)!r} in the folder vs {v!r} now"
+                     for k, v in config.to_dict().items() if stored["run"].get(k) != v]
+            raise records.RunFolderError(
+                f"{run_dir} holds a run with a different config ({'; '.join(diffs)}); "
+                f"use another --out folder or delete this one")
+    else:
+        records.write_json_atomic(config_path, _config_document(config))
+
+    evaluator_dim = Evaluator(config).dim
+    optimizer = config.make_optimizer(evaluator_dim)
+    checkpoint_path = run_dir / records.CHECKPOINT
+    chunks, start = [], 1
+    if checkpoint_path.exists():
+        checkpoint = records.read_json(checkpoint_path, "checkpoint")
+        try:
+            generation = int(checkpoint["generation"])
+            chunks = list(checkpoint["records"])
+            optimizer.load_state_dict(checkpoint["optimizer"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise records.RunFolderError(f"{checkpoint_path}: the checkpoint is corrupt ({exc!r}); "
+                                         f"delete the run folder to start it over") from None
+        first = 1
+        for name in chunks:
+            try:
+                a, b = (int(x) for x in name[len("gen-"):-len(".parquet")].split("-"))
+            except ValueError:
+                raise records.RunFolderError(f"{checkpoint_path}: unexpected record file name {name!r}") from None
+            if a != first:
+                raise records.RunFolderError(f"{run_dir}: record files do not follow each other ({name})")
+            records.check_chunk(run_dir, name, a, b)
+            first = b + 1
+        if first != generation + 1:
+            raise records.RunFolderError(f"{run_dir}: records end at generation {first - 1}, "
+                                         f"the checkpoint at {generation}")
+        start = generation + 1
+    # records written after the last checkpoint (a kill in between) are redone identically
+    for stale in run_dir.glob("gen-*.parquet"):
+        if stale.name not in chunks:
+            stale.unlink()
+    for tmp in run_dir.glob(".*.tmp"):
+        tmp.unlink()
+    return start, optimizer, chunks

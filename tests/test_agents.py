@@ -1,0 +1,243 @@
+"""The (mu + lambda) ES, the runner's records, checkpoints and resume, executors, CLI."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from agents import records
+from agents.base import mirror
+from agents.cli import main as cli_main
+from agents.executors import run_many
+from agents.mu_lambda import MuLambdaES
+from agents.runner import RunConfig, run_evolution
+
+# short episodes (settling + 2.6 s of gait) keep these tests quick
+FAST = {"episode_time": 12.0}
+
+
+def fast_config(seed=1, generations=6, **kw):
+    kw.setdefault("optimizer_kwargs", {"mu": 2, "lam": 3})
+    return RunConfig(seed=seed, generations=generations, env_kwargs=FAST, checkpoint_every=2, **kw)
+
+
+# --- the ES -------------------------------------------------------------------
+
+def test_mirror():
+    x = np.array([0.2, 1.3, -0.1, 2.4, -1.7, 0.0, 1.0])
+    assert np.allclose(mirror(x), [0.2, 0.7, 0.1, 0.4, 0.3, 0.0, 1.0])
+
+
+def test_es_mutation_changes_exactly_two_genes_within_bounds():
+    es = MuLambdaES(mu=5, lam=15, seed=3)
+    for _ in range(30):
+        genotypes = es.ask()
+        assert ((genotypes >= 0) & (genotypes <= 1)).all()
+        if es.parents is not None:
+            parents = genotypes[:5]
+            for child, parent_id in zip(genotypes[5:], es.parent_ids[5:]):
+                parent = parents[list(es.member_ids[:5]).index(parent_id)]
+                assert (child != parent).sum() == 2
+        es.tell(genotypes, es.rng.normal(size=len(genotypes)))
+
+
+def test_es_parents_survive_and_are_reevaluated():
+    es = MuLambdaES(mu=2, lam=5, seed=0)
+    first = es.ask()
+    assert first.shape == (7, 24) and (es.parent_ids == -1).all()
+    fitness = np.arange(7.0)
+    es.tell(first, fitness)
+    second = es.ask()
+    # the two best (6 and 5) come back first, as themselves, to be evaluated again
+    assert np.array_equal(second[:2], first[[6, 5]])
+    assert es.member_ids[:2].tolist() == [6, 5] and es.parent_ids[:2].tolist() == [6, 5]
+    # 5 children dealt in rank order: 3 from the best, 2 from the second
+    assert es.parent_ids[2:].tolist() == [6, 5, 6, 5, 6]
+    assert len(set(es.member_ids.tolist())) == 7 and es.member_ids[2:].min() == 7
+    # a child that beats its parent replaces it
+    f2 = np.array([0.0, 0.0, 9.0, 0.0, 0.0, 0.0, 0.0])
+    es.tell(second, f2)
+    assert es.parent_member_ids[0] == es.member_ids[2]
+
+
+def test_es_state_dict_round_trip_is_exact():
+    a = MuLambdaES(seed=5)
+    for _ in range(3):
+        g = a.ask()
+        a.tell(g, g.sum(axis=1))
+    state = json.loads(json.dumps(a.state_dict()))       # through JSON, as checkpoints are
+    b = MuLambdaES(seed=99)
+    b.load_state_dict(state)
+    assert np.array_equal(a.ask(), b.ask())
+
+
+def test_es_rejects_bad_tells():
+    es = MuLambdaES(mu=1, lam=1)
+    g = es.ask()
+    with pytest.raises(ValueError, match="NaN"):
+        es.tell(g, [np.nan, 1.0])
+    with pytest.raises(ValueError, match="fitness values"):
+        es.tell(g, [1.0])
+
+
+# --- records, checkpoints, resume ----------------------------------------------
+
+def read(run_dir):
+    return records.load_records(run_dir).drop(columns="condition")
+
+
+def test_records_schema_and_pairing(tmp_path):
+    adult = run_evolution(fast_config(seed=4, generations=3), tmp_path / "adult")
+    muscle = run_evolution(fast_config(seed=4, generations=3, schedule="muscle:0.5@3"), tmp_path / "muscle")
+    a, m = read(adult), read(muscle)
+    assert list(a.columns) == records.SCHEMA.names
+    assert len(a) == 3 * 5 and a.generation.tolist() == [1] * 5 + [2] * 5 + [3] * 5
+    # paired: both conditions start from the same initial population
+    first = lambda df: np.stack(df[df.generation == 1].genotype.to_numpy())
+    assert np.array_equal(first(a), first(m))
+    assert m[m.generation == 1]["size"].eq(0.5).all() and m[m.generation == 3]["size"].eq(1.0).all()
+    assert m[m.generation == 1]["mass"].eq(0.125).all()
+    # no wall-clock times in the records; the config is stored with the version
+    config = json.loads((adult / records.CONFIG).read_text())
+    assert config["run"]["seed"] == 4 and "devoevo_gym_version" in config
+    # one-liner reads
+    assert len(pd.read_parquet(adult)) == 15
+
+
+def test_rerun_of_a_finished_run_changes_nothing(tmp_path):
+    run = run_evolution(fast_config(), tmp_path / "r")
+    before = read(run)
+    run_evolution(fast_config(), run)
+    pd.testing.assert_frame_equal(before, read(run))
+
+
+def test_resume_after_a_death_between_records_and_checkpoint(tmp_path, monkeypatch):
+    reference = read(run_evolution(fast_config(), tmp_path / "ref"))
+    real = records.write_json_atomic
+
+    def dies_at_generation_4(path, data):
+        if Path(path).name == records.CHECKPOINT and data["generation"] == 4:
+            # the records of 3-4 are on disk, a half-written checkpoint too
+            Path(path).with_name("." + records.CHECKPOINT + ".tmp").write_text('{"generat')
+            raise KeyboardInterrupt
+        real(path, data)
+
+    monkeypatch.setattr(records, "write_json_atomic", dies_at_generation_4)
+    with pytest.raises(KeyboardInterrupt):
+        run_evolution(fast_config(), tmp_path / "crash")
+    monkeypatch.setattr(records, "write_json_atomic", real)
+    assert (tmp_path / "crash" / "gen-000003-000004.parquet").exists()
+    assert json.loads((tmp_path / "crash" / records.CHECKPOINT).read_text())["generation"] == 2
+    run_evolution(fast_config(), tmp_path / "crash")
+    pd.testing.assert_frame_equal(reference, read(tmp_path / "crash"))
+
+
+def test_resume_after_kill_9(tmp_path):
+    """A real SIGKILL in the middle of a run (and of a generation), then the same command."""
+    out = tmp_path / "runs"
+    cmd = [sys.executable, "-m", "agents.cli", "evolve", "--schedule", "muscle:0.5@20", "--generations", "30",
+           "--seeds", "3", "--population", "1+2", "--checkpoint-every", "4", "--episode-time", "12",
+           "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    checkpoint = out / "seed_0003" / records.CHECKPOINT
+    deadline = time.time() + 120
+    while time.time() < deadline and not checkpoint.exists():
+        time.sleep(0.02)
+    time.sleep(0.35)                      # somewhere in a later generation
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert records.read_json(checkpoint, "checkpoint")["generation"] < 30
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    reference = tmp_path / "ref"
+    subprocess.run(cmd[:-3] + ["--out", str(reference), "--quiet"], check=True, stdout=subprocess.DEVNULL)
+    pd.testing.assert_frame_equal(read(out / "seed_0003"), read(reference / "seed_0003"))
+
+
+def test_refuses_a_folder_of_another_config(tmp_path):
+    run = run_evolution(fast_config(generations=2), tmp_path / "r")
+    with pytest.raises(records.RunFolderError, match="different config.*schedule"):
+        run_evolution(fast_config(generations=2, schedule="mass:0.125@2"), run)
+
+
+@pytest.mark.parametrize("damage", ["checkpoint", "records"])
+def test_refuses_corrupt_folders(tmp_path, capsys, damage):
+    argv = ["evolve", "--schedule", "adult", "--generations", "4", "--seeds", "1", "--population", "2+3",
+            "--checkpoint-every", "2", "--episode-time", "12", "--out", str(tmp_path / "cond"), "--quiet"]
+    assert cli_main(argv) == 0
+    run = tmp_path / "cond" / "seed_0001"
+    if damage == "checkpoint":
+        (run / records.CHECKPOINT).write_text("{not json")
+        match = "checkpoint is corrupt"
+    else:
+        (run / "gen-000001-000002.parquet").write_bytes(b"PAR1 garbage")
+        match = "records are unreadable"
+    config = RunConfig.from_dict(json.loads((run / records.CONFIG).read_text())["run"])
+    with pytest.raises(records.RunFolderError, match=match):
+        run_evolution(config, run)
+    capsys.readouterr()
+    # the command line says the same, in one line, with exit code 2
+    assert cli_main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and match in err[0]
+
+
+# --- executors ------------------------------------------------------------------
+
+def _tasks(root, seeds=(1, 2)):
+    return [(fast_config(seed=s, generations=4, schedule="stiffness:4@4"), root / f"seed_{s:04d}") for s in seeds]
+
+
+@pytest.mark.slow
+def test_identical_records_across_executors(tmp_path):
+    run_many(_tasks(tmp_path / "inline"), workers=1, quiet=True)
+    run_many(_tasks(tmp_path / "pool"), workers=2, quiet=True)
+    pytest.importorskip("ray")
+    run_many(_tasks(tmp_path / "ray"), executor="ray", workers=2, quiet=True)
+    inline = records.load_records(tmp_path / "inline").drop(columns="condition")
+    for other in ("pool", "ray"):
+        pd.testing.assert_frame_equal(inline, records.load_records(tmp_path / other).drop(columns="condition"))
+
+
+# --- the command line -------------------------------------------------------------
+
+@pytest.mark.parametrize("args, message", [
+    (["--schedule", "muscel:0.5"], "unknown characteristic"),
+    (["--schedule", "size:0.5@x"], "not an integer"),
+    (["--seeds", "5-1"], "seeds"),
+    (["--seeds", "a"], "seeds"),
+    (["--population", "5x15"], "PARENTS\\+CHILDREN"),
+    (["--population", "0+15"], "at least 1 parent"),
+    (["--generations", "-3"], "positive integer"),
+    (["--executor", "slurm"], "invalid choice"),
+])
+def test_bad_cli_arguments(tmp_path, args, message):
+    base = {"--schedule": "adult", "--generations": "2", "--seeds": "1", "--out": str(tmp_path / "o")}
+    for i in range(0, len(args), 2):
+        base[args[i]] = args[i + 1]
+    argv = [sys.executable, "-m", "agents.cli", "evolve", "--quiet"] + [x for kv in base.items() for x in kv]
+    proc = subprocess.run(argv, capture_output=True, text=True)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("devoevo: error:"), proc.stderr
+    assert __import__("re").search(message, lines[0]), lines[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_evolve_status_and_plot(tmp_path, capsys):
+    exp = tmp_path / "exp.toml"
+    exp.write_text(f'out = "{tmp_path / "demo"}"\ngenerations = 3\nseeds = "1-2"\npopulation = "1+2"\n'
+                   'episode_time = 12\n'
+                   '[conditions]\nadult = "adult"\n"muscle0.5" = "muscle:0.5@3"\n')
+    assert cli_main(["evolve", "--config", str(exp), "--quiet"]) == 0
+    assert (tmp_path / "demo" / "_figures" / "fitness.png").stat().st_size > 10_000
+    assert cli_main(["status", str(tmp_path / "demo")]) == 0
+    out = capsys.readouterr().out
+    assert "adult: 2/2 runs done" in out and "muscle0.5: 2/2 runs done" in out
+    assert len(pd.read_parquet(tmp_path / "demo")) == 2 * 2 * 3 * 3
