@@ -72,6 +72,15 @@ def condition_tasks(out, schedule, generations, seeds, population, optimizer="mu
     kwargs = dict(optimizer_kwargs or {})
     if optimizer == "mu-lambda":
         kwargs.update(parse_population(population))
+    elif optimizer == "cma":
+        # the same evaluation budget per generation: 5+15 -> a population of 20
+        text = str(population)
+        if "+" in text:
+            kwargs["popsize"] = sum(parse_population(text).values())
+        elif text.isdigit() and int(text) >= 2:
+            kwargs["popsize"] = int(text)
+        else:
+            raise ValueError(f"population must be N >= 2 or PARENTS+CHILDREN such as 5+15, got {text!r}")
     name = condition or out.name
     env_kwargs = {} if episode_time is None else {"episode_time": float(episode_time)}
     return [(RunConfig(seed=s, generations=generations, schedule=schedule, optimizer=optimizer,
@@ -173,6 +182,48 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def _rl():
+    try:
+        from agents.rl import sb3
+    except ImportError as exc:
+        raise ValueError(f"RL needs the [rl] extra (pip install torch==2.13.0 'devoevo-gym[rl]'): {exc}") from None
+    return sb3
+
+
+def cmd_rl_train(args) -> int:
+    sb3 = _rl()
+    if args.algo not in sb3.ALGORITHMS:
+        raise ValueError(f"unknown algorithm {args.algo!r}; use one of {sb3.ALGORITHMS}")
+    parse_schedule(args.schedule)
+    out = sb3.train(args.out, algo=args.algo, env_id=args.env, timesteps=int(args.timesteps),
+                    num_envs=args.num_envs, schedule=args.schedule, steps_per_generation=args.generation_steps,
+                    seed=args.seed, frame_skip=args.frame_skip, verbose=0 if args.quiet else 1)
+    print(f"policy: {out / 'policy.npz'}\nTensorBoard: tensorboard --logdir {out / 'tb'}")
+    return 0
+
+
+def cmd_rl_eval(args) -> int:
+    sb3 = _rl()
+    if not (Path(args.run_dir) / "policy.npz").exists():
+        raise ValueError(f"{args.run_dir} holds no trained policy (policy.npz)")
+    result = sb3.evaluate(args.run_dir, episodes=args.episodes, seed=args.seed, video=args.video)
+    print(f"distance {result['distance']:.2f} m over {result['episodes']} episode(s), "
+          f"rolled in {result['rolled']}, revolutions {', '.join(f'{r:+.2f}' for r in result['revolutions'])}")
+    if args.video:
+        print(f"video: {args.video}")
+    return 0
+
+
+def _timesteps(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of timesteps such as 1e6, got {text!r}") from None
+    if not value >= 1 or value != int(value):
+        raise argparse.ArgumentTypeError(f"expected a whole number of timesteps >= 1, got {text!r}")
+    return int(value)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="devoevo", description="Developmental evolution of soft robots.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -201,6 +252,28 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("dirs", nargs="+", help="condition folders")
     plot.add_argument("--out", default="fitness.png")
     plot.set_defaults(func=cmd_plot)
+
+    rl = sub.add_parser("rl", help="reinforcement learning with Stable-Baselines3")
+    rl_sub = rl.add_subparsers(dest="rl_command", required=True, parser_class=_Parser)
+    train = rl_sub.add_parser("train", help="train PPO or SAC, optionally on a developing morphology")
+    train.add_argument("--algo", default="ppo", help="ppo or sac")
+    train.add_argument("--env", default="DevoEvo/Starfish-v0")
+    train.add_argument("--timesteps", type=_timesteps, default=100_000)
+    train.add_argument("--num-envs", type=_positive_int, default=8)
+    train.add_argument("--schedule", default="adult", help="development as a curriculum, e.g. muscle:0.5@20")
+    train.add_argument("--generation-steps", type=_positive_int,
+                       help="timesteps per generation of the schedule (default: development ends halfway)")
+    train.add_argument("--frame-skip", type=_positive_int, default=10)
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--out", required=True)
+    train.add_argument("--quiet", action="store_true")
+    train.set_defaults(func=cmd_rl_train)
+    ev = rl_sub.add_parser("eval", help="distance and rolling of a trained policy; optional video")
+    ev.add_argument("run_dir")
+    ev.add_argument("--episodes", type=_positive_int, default=1)
+    ev.add_argument("--seed", type=int, default=1000)
+    ev.add_argument("--video", help="write the first episode to this .mp4 or .gif")
+    ev.set_defaults(func=cmd_rl_eval)
     return parser
 
 

@@ -75,7 +75,7 @@ class _Progress:
 
 def _population(config: RunConfig) -> int:
     kw = config.optimizer_kwargs
-    return int(kw.get("mu", 0) + kw.get("lam", 0)) or int(kw.get("popsize", 1))
+    return int(kw.get("mu", 0) + kw.get("lam", 0)) or int(kw.get("popsize") or kw.get("population") or 20)
 
 
 def run_many(tasks, executor: str = "local", workers: int = 1, address: str | None = None,

@@ -506,6 +506,7 @@ class StarfishEnv(gym.Env):
         self.world = _settled_world([self.morphology], [_new_key(self.np_random)],
                                     sf.MOTOR_NOISE_STD * self.motor_noise)
         self.state = _ClosedLoopState(self.world, sf.SETTLE_STEPS)
+        self._x0, self._angle0 = float(self.state.x[0]), float(self.state.angle[0])
         if self.render_mode == "human":
             self.render()
         return _observe(self.world, self.state.elapsed, self.state.angular_velocity)[0], {}
@@ -527,8 +528,9 @@ class StarfishEnv(gym.Env):
         state.x[0], state.angle[0] = x, angle
         truncated = bool(state.elapsed[0] >= sf.EPISODE_STEPS) and not diverged
         obs = _observe(world, state.elapsed, state.angular_velocity)[0]
-        info = {"x": float(x) if not diverged else 0.0, "revolutions": float((angle) / (2 * math.pi)) if not diverged else 0.0,
-                "diverged": diverged}
+        revolutions = (angle - self._angle0) / (2 * math.pi)
+        info = {"distance": 0.0 if diverged else float(x - self._x0),
+                "revolutions": 0.0 if diverged else float(revolutions), "diverged": diverged}
         if self.render_mode == "human":
             self.render()
         return obs, reward, diverged, truncated, info
@@ -551,22 +553,28 @@ class StarfishEnv(gym.Env):
 class StarfishVectorEnv(_StarfishVectorBase):
     """N closed-loop starfish in one World: one kernel call per ``step``.
 
-    Next-step autoreset (Gymnasium's default): the step after a sub-env ends
-    resets it (settling it in a separate batch) and ignores its action.
     Sub-env i of ``reset(seed=s)`` reproduces a single :class:`StarfishEnv`
-    reset with seed s+i, bit for bit.
+    reset with seed s+i, bit for bit.  A sub-env that ends is reset (settled in
+    a separate batch, then copied into its lane) according to
+    ``autoreset_mode``: ``NEXT_STEP`` (Gymnasium's default; the next step
+    resets it and ignores its action) or ``SAME_STEP`` (reset at once; the
+    last observation is in ``infos["final_obs"]``, as Stable-Baselines3 expects).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS,
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, morphology=None, frame_skip: int = 10,
-                 motor_noise: bool = True, render_mode=None):
+                 motor_noise: bool = True, render_mode=None, autoreset_mode=AutoresetMode.NEXT_STEP):
         if int(frame_skip) < 1:
             raise ValueError(f"frame_skip must be >= 1, got {frame_skip}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; use 'rgb_array'")
+        autoreset_mode = AutoresetMode(autoreset_mode)
+        if autoreset_mode == AutoresetMode.DISABLED:
+            raise ValueError("autoreset_mode must be NEXT_STEP or SAME_STEP")
         super().__init__(num_envs, morphology, motor_noise)
+        self.metadata = dict(self.metadata, autoreset_mode=autoreset_mode)
         self.render_mode = render_mode
         self.frame_skip = int(frame_skip)
         self.single_observation_space = spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
@@ -588,12 +596,18 @@ class StarfishVectorEnv(_StarfishVectorBase):
         self._autoreset[:] = False
         return _observe(self.world, self.state.elapsed, self.state.angular_velocity), {}
 
-    def _settle_lanes(self, lanes) -> World:
-        """Start new episodes in ``lanes``: a settled batch of their own."""
+    def _restart(self, lanes, obs) -> None:
+        """Start new episodes in ``lanes`` (settled in a batch of their own); fill their obs rows."""
         for i in lanes:
             self.morphologies[i] = self._pending[i]
-        return _settled_world([self.morphologies[i] for i in lanes],
-                              [_new_key(self._rngs[i]) for i in lanes], self._noise_std())
+        fresh = _settled_world([self.morphologies[i] for i in lanes],
+                               [_new_key(self._rngs[i]) for i in lanes], self._noise_std())
+        self.world.copy_lanes(fresh, np.arange(lanes.size), lanes)
+        st = _ClosedLoopState(fresh, sf.SETTLE_STEPS)
+        state = self.state
+        state.elapsed[lanes], state.x[lanes], state.angle[lanes] = st.elapsed, st.x, st.angle
+        state.angular_velocity[lanes] = 0.0
+        obs[lanes] = _observe(fresh, st.elapsed, st.angular_velocity)
 
     def step(self, actions):
         if self.world is None:
@@ -601,9 +615,7 @@ class StarfishVectorEnv(_StarfishVectorBase):
         commands = _check_action_array(actions, self.action_space.shape, "Starfish vector env")
         n = self.num_envs
         world, state = self.world, self.state
-        resetting = self._autoreset.copy()
-        lanes = np.flatnonzero(resetting)
-        fresh = self._settle_lanes(lanes) if lanes.size else None
+        resetting = self._autoreset.copy()          # NEXT_STEP: lanes that ended last step
         _apply_commands(world, commands)
 
         # Lanes advance min(frame_skip, remaining) steps; they differ only for
@@ -628,17 +640,20 @@ class StarfishVectorEnv(_StarfishVectorBase):
             state.elapsed[sel] += int(stop)
             diverged[sel] = bad
             obs[sel] = _observe(world, state.elapsed, state.angular_velocity)[sel]
-        if lanes.size:
+        if resetting.any():
             # new episodes start from their settled state; their action is ignored
-            world.copy_lanes(fresh, np.arange(lanes.size), lanes)
-            st = _ClosedLoopState(fresh, sf.SETTLE_STEPS)
-            state.elapsed[lanes], state.x[lanes], state.angle[lanes] = st.elapsed, st.x, st.angle
-            state.angular_velocity[lanes] = 0.0
-            obs[lanes] = _observe(fresh, st.elapsed, st.angular_velocity)
+            self._restart(np.flatnonzero(resetting), obs)
         terminated = diverged
         truncated = (state.elapsed >= sf.EPISODE_STEPS) & ~diverged & ~resetting
-        self._autoreset = terminated | truncated
+        ended = terminated | truncated
         infos = {"diverged": diverged, "_diverged": np.ones(n, dtype=bool)}
+        if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP:
+            if ended.any():
+                infos["final_obs"] = obs.copy()
+                infos["_final_obs"] = ended.copy()
+                self._restart(np.flatnonzero(ended), obs)
+        else:
+            self._autoreset = ended
         return obs, reward, terminated, truncated, infos
 
     def render(self):

@@ -1,0 +1,104 @@
+"""Plug third-party ask/tell optimisers into the runner.
+
+:class:`AskTellAdapter` wraps any object whose ``ask()`` returns one
+candidate and whose ``tell(candidate, loss)`` takes a loss to **minimise**
+(nevergrad's convention; tested with nevergrad).  The adapter asks
+``population`` candidates per generation, maps them to normalised genotypes
+and passes back ``-fitness`` as the loss.
+
+Third-party optimisers keep their own state, usually not serialisable without
+pickle, so the adapter checkpoints like :class:`agents.cma_es.CMAES`: it
+stores the fitness history and, on resume, rebuilds the optimiser from its
+factory and replays the history.  That is exact whenever the optimiser is
+deterministic given its seed (nevergrad is, with a seeded parametrization).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.base import Optimizer
+
+
+def _candidate_array(candidate) -> np.ndarray:
+    """nevergrad candidates carry ``.value``; plain arrays are used as they are."""
+    value = getattr(candidate, "value", candidate)
+    return np.asarray(value, dtype=np.float64).reshape(-1)
+
+
+class AskTellAdapter(Optimizer):
+    """Make a one-candidate-at-a-time ask/tell optimiser (minimising) one of ours.
+
+    :param factory: ``factory(dim, seed) -> optimiser`` builds the third-party object.
+    :param population: candidates per generation.
+    """
+
+    name = "adapter"
+
+    def __init__(self, factory, dim: int = 24, seed: int = 0, population: int = 20):
+        super().__init__(dim, seed)
+        if int(population) < 1:
+            raise ValueError(f"population must be >= 1, got {population}")
+        self.factory = factory
+        self.population = int(population)
+        self._history: list[list[float]] = []
+        self.next_id = 0
+        self._inner = factory(self.dim, self.seed)
+        self._pending = None
+
+    def ask(self) -> np.ndarray:
+        self._pending = [self._inner.ask() for _ in range(self.population)]
+        genotypes = np.stack([_candidate_array(c) for c in self._pending])
+        if genotypes.shape[1] != self.dim:
+            raise ValueError(f"the wrapped optimiser returned {genotypes.shape[1]} genes, expected {self.dim}")
+        self.member_ids = np.arange(self.next_id, self.next_id + self.population, dtype=np.int64)
+        self.parent_ids = np.full(self.population, -1, dtype=np.int64)
+        self.next_id += self.population
+        return np.clip(genotypes, 0.0, 1.0)
+
+    def tell(self, genotypes, fitness) -> None:
+        genotypes, fitness = self._check_tell(genotypes, fitness)
+        if self._pending is None or len(genotypes) != len(self._pending):
+            raise ValueError("tell: pass back the genotypes of the last ask()")
+        for candidate, f in zip(self._pending, fitness):
+            self._inner.tell(candidate, float(-f))
+        self._history.append(fitness.tolist())
+        self._pending = None
+
+    def state_dict(self) -> dict:
+        state = super().state_dict()
+        state.update(population=self.population, history=self._history)
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        self._inner = self.factory(self.dim, self.seed)
+        self.next_id = 0
+        for fitness in state["history"]:
+            genotypes = self.ask()
+            self.tell(genotypes, fitness)
+        self._history = [list(f) for f in state["history"]]
+        super().load_state_dict(state)
+
+
+def _nevergrad_factory(optimizer_name: str, budget: int):
+    def build(dim, seed):
+        import nevergrad as ng
+
+        parametrization = ng.p.Array(shape=(dim,), lower=0.0, upper=1.0)
+        parametrization.random_state = np.random.RandomState(seed)
+        return ng.optimizers.registry[optimizer_name](parametrization=parametrization, budget=budget)
+    return build
+
+
+class NevergradOptimizer(AskTellAdapter):
+    """A nevergrad optimiser by name (``"NGOpt"``, ``"TwoPointsDE"``, ``"OnePlusOne"``, ...).
+
+    Use it from the command line as ``--optimizer agents.adapters:NevergradOptimizer``.
+    """
+
+    name = "nevergrad"
+
+    def __init__(self, dim: int = 24, seed: int = 0, population: int = 20, optimizer: str = "TwoPointsDE",
+                 budget: int = 1_000_000):
+        super().__init__(_nevergrad_factory(optimizer, budget), dim, seed, population)
+        self.optimizer = optimizer

@@ -1,0 +1,112 @@
+"""CMA-ES through pycma, as an ask/tell optimiser of our protocol."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.base import Optimizer
+
+
+class _IsolatedGlobalRNG:
+    """Run pycma with its own copy of numpy's global RNG (pycma draws from ``np.random``)."""
+
+    def __init__(self, seed: int):
+        saved = np.random.get_state()
+        np.random.seed(seed)
+        self.state = np.random.get_state()
+        np.random.set_state(saved)
+
+    def __enter__(self):
+        self._saved = np.random.get_state()
+        np.random.set_state(self.state)
+
+    def __exit__(self, *exc):
+        self.state = np.random.get_state()
+        np.random.set_state(self._saved)
+
+
+class CMAES(Optimizer):
+    """CMA-ES (Hansen) on the normalised genotype, bounds [0, 1], maximising.
+
+    pycma minimises and seeds numpy's global RNG; this wrapper negates the
+    fitness and keeps pycma's random state apart, so it neither disturbs nor
+    is disturbed by other code.  Checkpoints hold no pickle: ``state_dict``
+    stores the fitness history, and ``load_state_dict`` replays it through a
+    fresh pycma instance (pycma is deterministic given its seed), which
+    reproduces the exact state.
+
+    :param sigma0: initial step size in normalised units.
+    :param popsize: population size (pycma's default 4 + 3 ln(dim) if None).
+    :param x0: initial mean (default: uniform random, from ``seed``).
+    """
+
+    name = "cma"
+
+    def __init__(self, dim: int = 24, seed: int = 0, sigma0: float = 0.25, popsize: int | None = None,
+                 x0=None):
+        import cma  # noqa: F401  (fail early if missing)
+
+        super().__init__(dim, seed)
+        if not sigma0 > 0:
+            raise ValueError(f"sigma0 must be > 0, got {sigma0}")
+        self.sigma0 = float(sigma0)
+        self.popsize = None if popsize is None else int(popsize)
+        self.x0 = (self.rng.random(self.dim) if x0 is None else np.asarray(x0, dtype=float)).tolist()
+        self._history: list[list[float]] = []
+        self.next_id = 0
+        self._build()
+
+    def _build(self):
+        import cma
+
+        # pycma treats seed 0 as "seed from the clock": derive a positive one
+        cma_seed = int(np.random.SeedSequence(self.seed).generate_state(1, np.uint32)[0]) or 1
+        self._global = _IsolatedGlobalRNG(cma_seed)
+        options = {"bounds": [0.0, 1.0], "seed": cma_seed, "verbose": -9}
+        if self.popsize is not None:
+            options["popsize"] = self.popsize
+        with self._global:
+            self.es = cma.CMAEvolutionStrategy(self.x0, self.sigma0, options)
+        self._asked = None
+
+    @property
+    def population_size(self) -> int:
+        return int(self.es.popsize)
+
+    def ask(self) -> np.ndarray:
+        with self._global:
+            solutions = self.es.ask()
+        self._asked = solutions
+        genotypes = np.clip(np.asarray(solutions, dtype=np.float64), 0.0, 1.0)
+        n = len(genotypes)
+        self.member_ids = np.arange(self.next_id, self.next_id + n, dtype=np.int64)
+        self.parent_ids = np.full(n, -1, dtype=np.int64)      # CMA-ES samples, it does not breed
+        self.next_id += n
+        return genotypes
+
+    def tell(self, genotypes, fitness) -> None:
+        genotypes, fitness = self._check_tell(genotypes, fitness)
+        if self._asked is None or len(genotypes) != len(self._asked):
+            raise ValueError("tell: pass back the genotypes of the last ask()")
+        with self._global:
+            self.es.tell(self._asked, (-fitness).tolist())
+        self._history.append(fitness.tolist())
+        self._asked = None
+
+    def state_dict(self) -> dict:
+        state = super().state_dict()
+        state.update(x0=self.x0, sigma0=self.sigma0, popsize=self.popsize, history=self._history)
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        self.x0, self.sigma0, self.popsize = state["x0"], state["sigma0"], state["popsize"]
+        self._build()
+        self.next_id = 0
+        for fitness in state["history"]:
+            self.ask()
+            with self._global:
+                self.es.tell(self._asked, [-f for f in fitness])
+            self._asked = None
+        self._history = [list(f) for f in state["history"]]
+        super().load_state_dict(state)

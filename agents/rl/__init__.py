@@ -1,0 +1,1 @@
+"""Reinforcement-learning baselines with Stable-Baselines3 (the ``[rl]`` extra)."""

@@ -1,0 +1,65 @@
+"""Stable-Baselines3: the VecEnv adapter, the development curriculum, a PPO smoke run."""
+
+import json
+
+import numpy as np
+import pytest
+
+sb3 = pytest.importorskip("stable_baselines3")
+
+from agents.rl.sb3 import (DevelopmentCurriculum, SB3VecEnv, evaluate, make_dummy_vec_env,  # noqa: E402
+                           make_sb3_vec_env, train)
+from devoevo_gym import Morphology  # noqa: E402
+
+
+def test_adapter_matches_sb3_dummy_vec_env(rng):
+    ours = make_sb3_vec_env(num_envs=3, seed=11, frame_skip=400)        # 26-step episodes
+    dummy = make_dummy_vec_env(num_envs=3, seed=11, frame_skip=400)
+    assert np.array_equal(ours.reset(), dummy.reset())
+    ended = 0
+    for _ in range(30):                                                # crosses an episode end
+        actions = rng.uniform(-1, 1, (3, 12)).astype(np.float32)
+        o1, r1, d1, i1 = ours.step(actions)
+        o2, r2, d2, i2 = dummy.step(actions)
+        ended += int(d1.sum())
+        assert np.array_equal(o1, o2) and np.array_equal(r1, r2.astype(np.float32)) and np.array_equal(d1, d2)
+        for a, b in zip(i1, i2):
+            if "terminal_observation" in b:
+                assert np.array_equal(a["terminal_observation"], b["terminal_observation"])
+                assert a["TimeLimit.truncated"] == b["TimeLimit.truncated"]
+    assert ended == 3                       # every sub-env ended (and was reset) once
+
+
+def test_adapter_needs_same_step_autoreset():
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match="SAME_STEP"):
+        SB3VecEnv(gym.make_vec("DevoEvo/Starfish-v0", num_envs=2))
+
+
+def test_curriculum_advances_with_timesteps():
+    from stable_baselines3 import PPO
+
+    env = make_sb3_vec_env(num_envs=2, seed=0, frame_skip=50)
+    model = PPO("MlpPolicy", env, n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    curriculum = DevelopmentCurriculum("size:0.5@3", steps_per_generation=64)
+    model.learn(total_timesteps=192, callback=curriculum)
+    assert [g for _, g in curriculum.history] == [1, 2, 3, 4]
+    # every sub-env got the generation-4 (adult) morphology, effective from its next reset
+    assert env.env.unwrapped._pending == [Morphology()] * 2
+    assert [t for t, _ in curriculum.history] == [0, 64, 128, 192]
+
+
+def test_ppo_smoke_trains_saves_reloads_and_evaluates(tmp_path):
+    out = train(tmp_path / "ppo", algo="ppo", timesteps=2048, num_envs=4, schedule="muscle:0.5@4",
+                frame_skip=50, seed=1)
+    assert (out / "policy.npz").exists() and any((out / "tb").rglob("events.out.tfevents*"))
+    with np.load(out / "policy.npz", allow_pickle=False) as data:     # no pickle inside
+        assert any(k.startswith("policy/") for k in data.files)
+    history = json.loads((out / "_curriculum.json").read_text())
+    assert history[0][1] == 1 and history[-1][1] >= 4
+    result = evaluate(out, episodes=1, video=tmp_path / "eval.gif")
+    assert np.isfinite(result["distance"]) and result["episodes"] == 1
+    assert (tmp_path / "eval.gif").stat().st_size > 10_000
+    again = evaluate(out, episodes=1)
+    assert again["distance"] == result["distance"]                   # deterministic policy, same seed
