@@ -1,56 +1,461 @@
-"""Analyses of run records, and the figures drawn from them."""
+"""The paper's analyses of run records, and the figures drawn from them.
+
+All functions take the DataFrame of :func:`agents.records.load_records`
+(columns ``condition, seed, generation, member, parent, fitness, rolled,
+genotype, ...``) and use scipy for the statistics.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 from scipy import stats
 
 from agents.records import load_records
 
+FINAL_WINDOW = 50       # generations over which final fitness is taken
+FINAL_BEST = 10         # ... as the mean of this many best fitnesses
+ALPHA = 0.01
 
-def best_per_generation(frame) -> "pandas.DataFrame":  # noqa: F821
+
+# --- fitness ------------------------------------------------------------------
+
+def best_per_generation(frame) -> pd.DataFrame:
     """Best fitness of each generation of each run: columns condition, seed, generation, best."""
     grouped = frame.groupby(["condition", "seed", "generation"], sort=True)["fitness"].max()
     return grouped.rename("best").reset_index()
 
 
-def mean_with_ci(values: np.ndarray, confidence: float = 0.99, axis: int = 0):
+def final_fitness(frame, window: int = FINAL_WINDOW, best: int = FINAL_BEST) -> pd.DataFrame:
+    """Per run: the mean of the ``best`` best fitnesses of its last ``window`` generations,
+    and whether the best of them rolled.  Columns condition, seed, final, rolled."""
+    rows = []
+    for (condition, seed), run in frame.groupby(["condition", "seed"], sort=False):
+        last = run[run.generation > run.generation.max() - window]
+        top = last.nlargest(best, "fitness")
+        rows.append({"condition": condition, "seed": seed, "final": float(top.fitness.mean()),
+                     "rolled": bool(top.iloc[0].rolled)})
+    return pd.DataFrame(rows)
+
+
+def mean_with_ci(values, confidence: float = 0.99, axis: int = 0):
     """Mean over ``axis`` and the half-width of its Student-t confidence interval."""
     values = np.asarray(values, dtype=float)
     n = values.shape[axis]
     mean = values.mean(axis=axis)
     if n < 2:
         return mean, np.zeros_like(mean)
-    sem = stats.sem(values, axis=axis)
-    return mean, sem * stats.t.ppf(0.5 + confidence / 2, n - 1)
+    return mean, stats.sem(values, axis=axis) * stats.t.ppf(0.5 + confidence / 2, n - 1)
 
 
-def plot_fitness(condition_dirs, out, confidence: float = 0.99, title: str | None = None) -> Path:
-    """Mean best-of-generation fitness over generations, one curve per condition, with CI bands."""
+def bootstrap_median_ci(values, confidence: float = 0.95, resamples: int = 20_000, seed: int = 0):
+    """Median and its percentile-bootstrap confidence interval (the 3D figures' convention)."""
+    values = np.asarray(values, dtype=float)
+    if len(values) < 2:
+        m = float(np.median(values))
+        return m, (m, m)
+    result = stats.bootstrap((values,), np.median, n_resamples=resamples, confidence_level=confidence,
+                             method="percentile", random_state=np.random.default_rng(seed))
+    return float(np.median(values)), (float(result.confidence_interval.low), float(result.confidence_interval.high))
+
+
+def paired_test(a, b) -> dict:
+    """Paired comparison of two conditions' per-seed values (b - a).
+
+    Shapiro-Wilk on the differences, then the Wilcoxon signed-rank test (the
+    paper's choice, since differences are often not normal).
+    """
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    d = b - a
+    out = {"n": len(d), "mean_difference": float(d.mean()) if len(d) else float("nan"),
+           "shapiro_p": float("nan"), "wilcoxon_p": float("nan")}
+    if len(d) >= 3:
+        out["shapiro_p"] = float(stats.shapiro(d).pvalue)
+    if len(d) >= 1 and np.any(d != 0):
+        out["wilcoxon_p"] = float(stats.wilcoxon(a, b).pvalue)
+    return out
+
+
+def paired_by_seed(final: pd.DataFrame, reference: str, other: str) -> dict:
+    """:func:`paired_test` of ``other`` against ``reference`` on their common seeds."""
+    a = final[final.condition == reference].set_index("seed").final
+    b = final[final.condition == other].set_index("seed").final
+    seeds = a.index.intersection(b.index)
+    return paired_test(a.loc[seeds].to_numpy(), b.loc[seeds].to_numpy())
+
+
+def stars(p: float, alpha: float = ALPHA) -> str:
+    if not np.isfinite(p) or p >= alpha:
+        return "n.s."
+    return "***" if p < alpha / 10 else "**" if p < alpha / 2 else "*"
+
+
+# --- genealogies ----------------------------------------------------------------
+
+def lineage_table(run: pd.DataFrame) -> pd.DataFrame:
+    """One row per individual of a run: member, parent, birth generation, genotype, mutation distance.
+
+    An individual's birth is its first record; later records with
+    ``parent == member`` are re-evaluations of a surviving parent.
+    """
+    births = run.sort_values(["generation", "index"]).drop_duplicates("member", keep="first")
+    births = births.set_index("member")
+    genotypes = {m: np.asarray(g, dtype=float) for m, g in births.genotype.items()}
+    distance = {}
+    for m, p in births.parent.items():
+        distance[m] = float(np.linalg.norm(genotypes[m] - genotypes[p])) if p >= 0 and p in genotypes else 0.0
+    table = births[["parent", "generation"]].rename(columns={"generation": "born"}).copy()
+    table["mutation_distance"] = pd.Series(distance)
+    table["genotype"] = pd.Series(genotypes)
+    return table
+
+
+def ancestry(lineage: pd.DataFrame, member: int) -> list[int]:
+    """Member ids from the initial ancestor down to ``member``."""
+    chain = [int(member)]
+    seen = {int(member)}
+    while True:
+        parent = int(lineage.at[chain[-1], "parent"])
+        if parent < 0 or parent == chain[-1] or parent not in lineage.index or parent in seen:
+            break
+        chain.append(parent)
+        seen.add(parent)
+    return chain[::-1]
+
+
+def genealogy_distance(lineage: pd.DataFrame, member: int, since_generation: int = 0) -> float:
+    """Sum of the mutation distances along ``member``'s ancestry (births after ``since_generation``)."""
+    chain = ancestry(lineage, member)
+    return float(sum(lineage.at[m, "mutation_distance"] for m in chain if lineage.at[m, "born"] > since_generation))
+
+
+def champion(run: pd.DataFrame, window: int = FINAL_WINDOW) -> int:
+    """The member with the best fitness in the run's last ``window`` generations."""
+    last = run[run.generation > run.generation.max() - window]
+    return int(last.loc[last.fitness.idxmax(), "member"])
+
+
+def champion_mutation_distances(run: pd.DataFrame) -> np.ndarray:
+    """Per generation (1..G): the mutation distance of the champion's ancestor born then (0 if none)."""
+    lineage = lineage_table(run)
+    out = np.zeros(int(run.generation.max()))
+    for m in ancestry(lineage, champion(run)):
+        born = int(lineage.at[m, "born"])
+        out[born - 1] += lineage.at[m, "mutation_distance"]
+    return out
+
+
+def rolling_mean(values, window: int = 101) -> np.ndarray:
+    """Centred moving average (shorter windows at the ends)."""
+    return pd.Series(values).rolling(window, center=True, min_periods=1).mean().to_numpy()
+
+
+def genealogy_summary(frame) -> pd.DataFrame:
+    """Per run: final fitness, champion, its genealogy distance from the initial population."""
+    final = final_fitness(frame).set_index(["condition", "seed"])
+    rows = []
+    for (condition, seed), run in frame.groupby(["condition", "seed"], sort=False):
+        lineage = lineage_table(run)
+        c = champion(run)
+        rows.append({"condition": condition, "seed": seed, "champion": c,
+                     "genealogy_distance": genealogy_distance(lineage, c),
+                     "final": final.loc[(condition, seed), "final"]})
+    return pd.DataFrame(rows)
+
+
+def genealogy_fitness_correlation(summary: pd.DataFrame) -> pd.DataFrame:
+    """Pearson r (and p) between genealogy distance and final fitness, within each condition."""
+    rows = []
+    for condition, group in summary.groupby("condition", sort=False):
+        if len(group) >= 3 and group.genealogy_distance.std() > 0 and group.final.std() > 0:
+            r = stats.pearsonr(group.genealogy_distance, group.final)
+            rows.append({"condition": condition, "pearson_r": float(r.statistic), "p": float(r.pvalue)})
+        else:
+            rows.append({"condition": condition, "pearson_r": float("nan"), "p": float("nan")})
+    return pd.DataFrame(rows)
+
+
+def pca(points: np.ndarray, components: int = 2) -> np.ndarray:
+    """Project points (n, d) on their first principal components (centred SVD)."""
+    x = np.asarray(points, dtype=float)
+    x = x - x.mean(axis=0)
+    _, _, vt = np.linalg.svd(x, full_matrices=False)
+    return x @ vt[:components].T
+
+
+# --- figures ------------------------------------------------------------------------
+
+def _plt():
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    frame = load_records(*condition_dirs)
+    return plt
+
+
+def _save(fig, out: Path, name: str, formats=("png", "svg")) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for ext in formats:
+        path = out / f"{name}.{ext}"
+        fig.savefig(path, dpi=130)
+        paths.append(path)
+    _plt().close(fig)
+    return paths
+
+
+def _conditions(frame):
+    return list(dict.fromkeys(frame.condition))
+
+
+def figure_fitness_curves(frame, ax=None, confidence=0.99):
+    """Mean best-of-generation fitness per condition with the CI of the mean (Fig. 3B)."""
+    plt = _plt()
+    fig = None
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7, 4.2))
     best = best_per_generation(frame)
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    for condition, group in best.groupby("condition", sort=False):
-        table = group.pivot(index="generation", columns="seed", values="best").dropna()
+    for condition in _conditions(frame):
+        table = best[best.condition == condition].pivot(index="generation", columns="seed", values="best").dropna()
         mean, half = mean_with_ci(table.to_numpy(), confidence, axis=1)
-        gens = table.index.to_numpy()
-        line, = ax.plot(gens, mean, label=f"{condition} ({table.shape[1]} runs)")
-        ax.fill_between(gens, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
+        line, = ax.plot(table.index, mean, label=f"{condition} ({table.shape[1]} runs)")
+        ax.fill_between(table.index, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
     ax.set_xlabel("generation")
     ax.set_ylabel("best fitness of the generation (m)")
-    ax.set_title(title or f"Mean best fitness, {int(confidence * 100)} % CI of the mean")
-    ax.legend(frameon=False)
+    ax.set_title(f"Mean best fitness, {confidence:.0%} CI of the mean")
+    ax.legend(frameon=False, fontsize=8)
     ax.grid(alpha=0.3)
+    return fig
+
+
+def figure_runs(frame, seed=None):
+    """Every member's fitness over generations, one panel per condition, one seed (Fig. 3A)."""
+    plt = _plt()
+    conditions = _conditions(frame)
+    seed = frame.seed.min() if seed is None else seed
+    fig, axes = plt.subplots(1, len(conditions), figsize=(4.5 * len(conditions), 3.5), sharey=True, squeeze=False)
+    for ax, condition in zip(axes[0], conditions):
+        run = frame[(frame.condition == condition) & (frame.seed == seed)]
+        shown = run[run.fitness >= 0]
+        ax.scatter(shown.generation, shown.fitness, s=2, alpha=0.4, c=np.where(shown.rolled, "C3", "C0"))
+        ax.set_title(f"{condition}, seed {seed}")
+        ax.set_xlabel("generation")
+    axes[0, 0].set_ylabel("fitness (m); red: rolled; negative not shown")
+    fig.tight_layout()
+    return fig
+
+
+def figure_final_boxplots(final: pd.DataFrame):
+    """Final fitness per condition, significance stars against the first condition (Fig. 3C)."""
+    plt = _plt()
+    conditions = list(dict.fromkeys(final.condition))
+    data = [final[final.condition == c].final.to_numpy() for c in conditions]
+    fig, ax = plt.subplots(figsize=(max(4, 1.3 * len(conditions) + 2), 4))
+    ax.boxplot(data, notch=all(len(d) >= 8 for d in data), flierprops={"marker": "D", "markersize": 4})
+    ax.set_xticks(range(1, len(conditions) + 1), conditions, rotation=20)
+    top = max(np.max(d) for d in data if len(d))
+    for i, c in enumerate(conditions[1:], start=2):
+        t = paired_by_seed(final, conditions[0], c)
+        ax.text(i, top, stars(t["wilcoxon_p"]), ha="center", va="bottom")
+    if len(data[0]):
+        mean, half = mean_with_ci(data[0])
+        ax.axhspan(mean - half, mean + half, color="C0", alpha=0.12)
+        ax.axhline(mean, color="C0", ls="--", lw=0.8)
+    ax.set_ylabel("final fitness (m)")
+    ax.set_title(f"Final fitness (mean of {FINAL_BEST} best, last {FINAL_WINDOW} gen.); vs {conditions[0]}")
+    fig.tight_layout()
+    return fig
+
+
+def figure_rolling_split(final: pd.DataFrame):
+    """Final fitness split into rolling (grey) and non-rolling (colour) runs (Fig. 4D-F)."""
+    plt = _plt()
+    conditions = list(dict.fromkeys(final.condition))
+    fig, ax = plt.subplots(figsize=(max(4, 1.3 * len(conditions) + 2), 4))
+    rng = np.random.default_rng(0)
+    for i, c in enumerate(conditions):
+        group = final[final.condition == c]
+        for rolled, colour, dx in ((False, f"C{i % 10}", -0.15), (True, "0.5", 0.15)):
+            values = group[group.rolled == rolled].final.to_numpy()
+            if len(values) >= 8:
+                ax.boxplot([values], positions=[i + dx], widths=0.25, manage_ticks=False,
+                           patch_artist=True, boxprops={"facecolor": colour, "alpha": 0.5})
+            else:
+                ax.scatter(i + dx + rng.uniform(-0.05, 0.05, len(values)), values, color=colour, s=18)
+    for i, c in enumerate(conditions):
+        group = final[final.condition == c]
+        ax.text(i, 0.01, f"{int(group.rolled.sum())}/{len(group)} rolled", ha="center", va="bottom",
+                fontsize=8, transform=ax.get_xaxis_transform())
+    ax.set_xticks(range(len(conditions)), conditions, rotation=20)
+    ax.set_xlim(-0.6, len(conditions) - 0.4)
+    ax.set_ylabel("final fitness (m)")
+    ax.set_title("Non-rolling (colour), rolling (grey)")
+    fig.tight_layout()
+    return fig
+
+
+def figure_genealogy_pca(frame, seed=None):
+    """PCA of the champion-of-each-generation genealogy of one run per condition (Fig. 5A)."""
+    plt = _plt()
+    conditions = _conditions(frame)
+    seed = frame.seed.min() if seed is None else seed
+    fig, axes = plt.subplots(1, len(conditions), figsize=(4.2 * len(conditions), 4), squeeze=False)
+    for ax, condition in zip(axes[0], conditions):
+        run = frame[(frame.condition == condition) & (frame.seed == seed)]
+        lineage = lineage_table(run)
+        best = run.loc[run.groupby("generation").fitness.idxmax()]
+        members = set()
+        for m in best.member:
+            members.update(ancestry(lineage, m))
+        members = sorted(members)
+        xy = pca(np.stack(lineage.loc[members].genotype.to_numpy()))
+        pos = dict(zip(members, xy))
+        for m in members:
+            p = int(lineage.at[m, "parent"])
+            if p in pos and p != m:
+                ax.plot(*np.stack([pos[p], pos[m]]).T, color="0.7", lw=0.5, zorder=1)
+        born = lineage.loc[members].born.to_numpy()
+        sc = ax.scatter(xy[:, 0], xy[:, 1], c=born, cmap="viridis", s=8, zorder=2)
+        ax.set_title(f"{condition}, seed {seed}")
+        ax.set_xlabel("PC 1")
+        ax.set_ylabel("PC 2")
+        fig.colorbar(sc, ax=ax, label="birth generation")
+    fig.tight_layout()
+    return fig
+
+
+def figure_mutation_distance(frame, window: int = 101):
+    """Rolling average (101 generations) of the champion ancestry's mutation distance (Fig. 5B)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for condition in _conditions(frame):
+        runs = [champion_mutation_distances(run) for _, run in frame[frame.condition == condition].groupby("seed")]
+        length = min(len(r) for r in runs)
+        curve = rolling_mean(np.mean([r[:length] for r in runs], axis=0), window)
+        ax.plot(np.arange(1, length + 1), curve, label=condition)
+    ax.set_xlabel("generation")
+    ax.set_ylabel(f"mutation distance, {window}-gen. rolling mean")
+    ax.set_title("Exploration along the champion's ancestry")
+    ax.legend(frameon=False, fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def figure_genealogy_fitness(summary: pd.DataFrame):
+    """Final fitness against the champion's genealogy distance, per condition (Fig. 5D)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    corr = genealogy_fitness_correlation(summary).set_index("condition")
+    for i, (condition, group) in enumerate(summary.groupby("condition", sort=False)):
+        r = corr.loc[condition, "pearson_r"]
+        ax.scatter(group.genealogy_distance, group.final, s=14, color=f"C{i % 10}",
+                   label=f"{condition} (r = {r:.2f})")
+    ax.set_xlabel("genealogy distance of the champion")
+    ax.set_ylabel("final fitness (m)")
+    ax.legend(frameon=False, fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def figure_fitness_vs_evaluations(frame, confidence=0.99):
+    """Mean best fitness against the number of evaluations so far (Fig. 7C)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    sizes = frame.groupby(["condition", "seed", "generation"]).size().rename("n").reset_index()
+    best = best_per_generation(frame).merge(sizes, on=["condition", "seed", "generation"])
+    for condition in _conditions(frame):
+        b = best[best.condition == condition]
+        table = b.pivot(index="generation", columns="seed", values="best").dropna()
+        evals = b.groupby("generation").n.first().cumsum().loc[table.index]
+        mean, half = mean_with_ci(table.to_numpy(), confidence, axis=1)
+        line, = ax.plot(evals, mean, label=condition)
+        ax.fill_between(evals, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
+    ax.set_xlabel("fitness evaluations")
+    ax.set_ylabel("best fitness of the generation (m)")
+    ax.legend(frameon=False, fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def plot_fitness(condition_dirs, out, confidence: float = 0.99) -> Path:
+    """Mean best-of-generation fitness over generations, one curve per condition, with CI bands."""
+    fig = figure_fitness_curves(load_records(*condition_dirs), confidence=confidence)
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=130)
-    plt.close(fig)
+    _plt().close(fig)
     return out
+
+
+# --- the report ------------------------------------------------------------------------
+
+def report(condition_dirs, out) -> Path:
+    """Every figure (PNG and SVG) and ``report.md``, a table of final fitness per condition."""
+    out = Path(out)
+    frame = load_records(*condition_dirs)
+    final = final_fitness(frame)
+    # evo-devo conditions: final fitness is that of their re-evaluation on the adult robot
+    reevaluated = []
+    for d in condition_dirs:
+        try:
+            adult = load_records(d, adult_reevaluation=True)
+        except FileNotFoundError:
+            continue
+        reevaluated.append(adult.condition.iloc[0])
+        final = pd.concat([final[final.condition != adult.condition.iloc[0]], final_fitness(adult)])
+    order = {c: i for i, c in enumerate(dict.fromkeys(frame.condition))}
+    final = final.sort_values(["condition", "seed"], key=lambda col: col.map(order) if col.name == "condition"
+                              else col).reset_index(drop=True)
+    summary = genealogy_summary(frame)
+    corr = genealogy_fitness_correlation(summary).set_index("condition")
+    figures = {
+        "fig3a_runs": figure_runs(frame),
+        "fig3b_fitness": figure_fitness_curves(frame),
+        "fig3c_final_fitness": figure_final_boxplots(final),
+        "fig4_rolling": figure_rolling_split(final),
+        "fig5a_genealogy_pca": figure_genealogy_pca(frame),
+        "fig5b_mutation_distance": figure_mutation_distance(frame),
+        "fig5d_genealogy_fitness": figure_genealogy_fitness(summary),
+        "fig7c_fitness_vs_evaluations": figure_fitness_vs_evaluations(frame),
+    }
+    for name, fig in figures.items():
+        _save(fig, out, name)
+    conditions = list(dict.fromkeys(final.condition))
+    lines = ["# devoevo report", "",
+             f"Final fitness: mean of the {FINAL_BEST} best fitnesses of the last {FINAL_WINDOW} generations "
+             f"of each run; 99 % CI of the mean over runs; p: paired Wilcoxon signed-rank test against "
+             f"`{conditions[0]}` on common seeds (Shapiro-Wilk p of the differences alongside); "
+             f"significance at {ALPHA}."
+             + (f" Evo-devo conditions ({', '.join(reevaluated)}): their last {FINAL_WINDOW} generations "
+                f"re-evaluated on the adult robot." if reevaluated else ""), "",
+             "| condition | runs | generations | final fitness (mean ± 99 % CI) | median | p vs first | "
+             "Shapiro p | rolling | genealogy distance | r (genealogy, fitness) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for c in conditions:
+        f = final[final.condition == c]
+        mean, half = mean_with_ci(f.final.to_numpy())
+        gens = int(frame[frame.condition == c].generation.max())
+        if c == conditions[0]:
+            p = shapiro = "—"
+        else:
+            t = paired_by_seed(final, conditions[0], c)
+            p = f"{t['wilcoxon_p']:.3g} {stars(t['wilcoxon_p'])}"
+            shapiro = f"{t['shapiro_p']:.3g}"
+        g = summary[summary.condition == c].genealogy_distance
+        lines.append(f"| {c} | {len(f)} | {gens} | {mean:.2f} ± {half:.2f} | {f.final.median():.2f} | {p} | "
+                     f"{shapiro} | {int(f.rolled.sum())}/{len(f)} | {g.mean():.2f} | "
+                     f"{corr.loc[c, 'pearson_r']:.2f} |")
+    lines += ["", "## Figures", ""]
+    for name in figures:
+        lines.append(f"![{name}]({name}.png)")
+        lines.append("")
+    (out / "report.md").write_text("\n".join(lines))
+    final.to_csv(out / "final_fitness.csv", index=False)
+    return out / "report.md"

@@ -5,6 +5,8 @@
     devoevo evolve --config experiment.toml      # several conditions, one figure
     devoevo status runs/muscle0.5
     devoevo plot runs/adult runs/muscle0.5 --out fitness.png
+    devoevo report runs/adult runs/muscle0.5 --out report/
+    devoevo rl train --algo ppo --timesteps 1e6 --schedule muscle:0.5@20 --out runs/ppo
 """
 
 from __future__ import annotations
@@ -61,6 +63,9 @@ def _positive_int(text):
     return value
 
 
+EVO_DEVO_REEVALUATION = 50
+
+
 def run_dir_name(seed: int) -> str:
     return f"seed_{seed:04d}"
 
@@ -83,9 +88,21 @@ def condition_tasks(out, schedule, generations, seeds, population, optimizer="mu
             raise ValueError(f"population must be N >= 2 or PARENTS+CHILDREN such as 5+15, got {text!r}")
     name = condition or out.name
     env_kwargs = {} if episode_time is None else {"episode_time": float(episode_time)}
+    reevaluation = 0
+    if str(schedule).startswith("evo-devo:"):
+        # the paper's evo-devo: growth within episodes, none across generations,
+        # the last 50 generations re-evaluated on the adult robot
+        text = str(schedule)[len("evo-devo:"):]
+        try:
+            env_kwargs["growth_start_size"] = float(text)
+        except ValueError:
+            raise ValueError(f"evo-devo takes a start size, e.g. evo-devo:0.5, got {schedule!r}") from None
+        if not env_kwargs["growth_start_size"] > 0:
+            raise ValueError(f"evo-devo start size must be > 0, got {schedule!r}")
+        schedule, reevaluation = "adult", min(EVO_DEVO_REEVALUATION, generations)
     return [(RunConfig(seed=s, generations=generations, schedule=schedule, optimizer=optimizer,
                        optimizer_kwargs=kwargs, checkpoint_every=checkpoint_every, condition=name,
-                       env_kwargs=env_kwargs),
+                       env_kwargs=env_kwargs, adult_reevaluation=reevaluation),
              out / run_dir_name(s)) for s in seeds]
 
 
@@ -123,7 +140,8 @@ def cmd_evolve(args) -> int:
         seeds = parse_seeds(spec["seeds"])
         tasks, dirs = [], []
         for name, schedule in spec["conditions"].items():
-            parse_schedule(schedule)
+            if not str(schedule).startswith("evo-devo:"):
+                parse_schedule(schedule)
             tasks += condition_tasks(out / name, schedule, int(spec["generations"]), seeds,
                                      spec.get("population", "5+15"), spec.get("optimizer", "mu-lambda"),
                                      int(spec.get("checkpoint_every", 50)), name,
@@ -182,6 +200,21 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    from agents.analysis import report
+
+    dirs = []
+    for d in map(Path, args.dirs):
+        if not d.is_dir():
+            raise ValueError(f"{d} is not a folder")
+        dirs += _condition_dirs(d)
+    if not dirs:
+        raise ValueError("no runs under " + ", ".join(args.dirs))
+    path = report(dirs, args.out)
+    print(f"report: {path}")
+    return 0
+
+
 def _rl():
     try:
         from agents.rl import sb3
@@ -230,7 +263,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     evolve = sub.add_parser("evolve", help="run (or resume) evolutionary runs")
     evolve.add_argument("--config", help="experiment file (TOML/JSON) with several conditions")
-    evolve.add_argument("--schedule", help="developmental schedule, e.g. adult, muscle:0.5@2000")
+    evolve.add_argument("--schedule", help="developmental schedule, e.g. adult, muscle:0.5@2000, "
+                                           "or evo-devo:SIZE (growth within episodes)")
     evolve.add_argument("--generations", type=_positive_int)
     evolve.add_argument("--seeds", help="e.g. 1-100 or 1,4,9 (paired across conditions)")
     evolve.add_argument("--population", default="5+15", help="PARENTS+CHILDREN (default 5+15)")
@@ -252,6 +286,12 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("dirs", nargs="+", help="condition folders")
     plot.add_argument("--out", default="fitness.png")
     plot.set_defaults(func=cmd_plot)
+
+    rep = sub.add_parser("report", help="the paper's figures and a table of final fitness per condition")
+    rep.add_argument("dirs", nargs="+", help="condition folders (as evolve --out wrote them) or an experiment folder; "
+                                             "the first condition is the reference of the paired tests")
+    rep.add_argument("--out", default="report")
+    rep.set_defaults(func=cmd_report)
 
     rl = sub.add_parser("rl", help="reinforcement learning with Stable-Baselines3")
     rl_sub = rl.add_subparsers(dest="rl_command", required=True, parser_class=_Parser)

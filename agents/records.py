@@ -28,6 +28,7 @@ CONFIG = "_config.json"
 CHECKPOINT = "_checkpoint.json"
 LOG = "_log.jsonl"
 PROGRESS = "_progress.json"
+ADULT_REEVALUATION = "_adult_reevaluation.parquet"   # evo-devo runs: last generations on the adult robot
 
 SCHEMA = pa.schema([
     ("seed", pa.int64()),
@@ -74,15 +75,20 @@ def chunk_name(first: int, last: int) -> str:
     return f"gen-{first:06d}-{last:06d}.parquet"
 
 
-def write_chunk(run_dir: Path, rows: dict, first: int, last: int) -> str:
-    """Write records of generations first..last as one Parquet file, atomically."""
-    table = pa.Table.from_pydict(rows, schema=SCHEMA)
-    name = chunk_name(first, last)
-    tmp = Path(run_dir) / ("." + name + ".tmp")
-    pq.write_table(table, tmp)
+def write_table_atomic(path: Path, rows: dict) -> None:
+    """Write records as a Parquet file, atomically."""
+    path = Path(path)
+    tmp = path.with_name("." + path.name + ".tmp")
+    pq.write_table(pa.Table.from_pydict(rows, schema=SCHEMA), tmp)
     with open(tmp, "rb") as f:
         os.fsync(f.fileno())
-    os.replace(tmp, Path(run_dir) / name)
+    os.replace(tmp, path)
+
+
+def write_chunk(run_dir: Path, rows: dict, first: int, last: int) -> str:
+    """Write records of generations first..last as one Parquet file, atomically."""
+    name = chunk_name(first, last)
+    write_table_atomic(Path(run_dir) / name, rows)
     return name
 
 
@@ -110,18 +116,22 @@ def append_log(run_dir: Path, entry: dict) -> None:
         f.write(json.dumps(entry) + "\n")
 
 
-def load_records(*paths) -> "pandas.DataFrame":  # noqa: F821
+def load_records(*paths, adult_reevaluation: bool = False) -> "pandas.DataFrame":  # noqa: F821
     """All records under the given run, condition or experiment folders, as one DataFrame.
 
-    A ``condition`` column names the folder each record came from when
-    several are given.
+    A ``condition`` column names the folder each record came from.  With
+    ``adult_reevaluation``, the evo-devo runs' re-evaluations on the adult
+    robot are read instead.
     """
     import pandas as pd
 
     frames = []
     for p in paths:
         p = Path(p)
-        files = sorted(f for f in p.rglob("gen-*.parquet") if not f.name.startswith((".", "_")))
+        if adult_reevaluation:
+            files = sorted(p.rglob(ADULT_REEVALUATION))
+        else:
+            files = sorted(f for f in p.rglob("gen-*.parquet") if not f.name.startswith((".", "_")))
         if not files:
             raise FileNotFoundError(f"no records under {p}")
         tables = []

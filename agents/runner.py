@@ -94,6 +94,10 @@ class RunConfig:
     :param checkpoint_every: generations between checkpoints (records are
         written with each checkpoint; a kill loses at most this many).
     :param condition: a name for the condition (informative).
+    :param adult_reevaluation: after the last generation, evaluate the members
+        of this many last generations again on the adult robot without
+        within-episode growth (the paper's evo-devo comparison), into
+        ``_adult_reevaluation.parquet``.
     """
 
     seed: int
@@ -105,6 +109,7 @@ class RunConfig:
     env_kwargs: dict = field(default_factory=dict)
     checkpoint_every: int = 50
     condition: str = ""
+    adult_reevaluation: int = 0
 
     def __post_init__(self):
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
@@ -115,6 +120,8 @@ class RunConfig:
             raise ValueError(f"checkpoint_every must be an integer >= 1, got {self.checkpoint_every!r}")
         self.seed, self.generations, self.checkpoint_every = int(self.seed), int(self.generations), int(self.checkpoint_every)
         self.schedule = parse_schedule(self.schedule).spec       # canonical form; raises on bad input
+        if not isinstance(self.adult_reevaluation, (int, np.integer)) or self.adult_reevaluation < 0:
+            raise ValueError(f"adult_reevaluation must be an integer >= 0, got {self.adult_reevaluation!r}")
         resolve_optimizer(self.optimizer)
 
     def to_dict(self) -> dict:
@@ -187,7 +194,8 @@ def run_evolution(config: RunConfig, run_dir, on_generation=None) -> Path:
             eval_time += time.perf_counter() - t0
             optimizer.tell(genotypes, fitness)
             evaluations += len(genotypes)
-            _append_rows(rows, config.seed, generation, optimizer, genotypes, fitness, info, morphology)
+            _append_rows(rows, config.seed, generation, optimizer.member_ids, optimizer.parent_ids,
+                         genotypes, fitness, info, morphology)
             if on_generation is not None:
                 on_generation(generation, float(fitness.max()), evaluations)
             now = time.perf_counter()
@@ -207,16 +215,38 @@ def run_evolution(config: RunConfig, run_dir, on_generation=None) -> Path:
                 rows, first = records.empty_rows(), generation + 1
     finally:
         evaluator.close()
+    if config.adult_reevaluation and not (run_dir / records.ADULT_REEVALUATION).exists():
+        _reevaluate_on_adult(config, run_dir)
     return run_dir
 
 
-def _append_rows(rows, seed, generation, optimizer, genotypes, fitness, info, morphology):
+def _reevaluate_on_adult(config: RunConfig, run_dir: Path) -> None:
+    """Evaluate the last generations' members again on the adult robot, no growth."""
+    adult = dataclasses.replace(config, schedule="adult",
+                                env_kwargs={k: v for k, v in config.env_kwargs.items() if k != "growth_start_size"})
+    evaluator = Evaluator(adult)
+    frame = records.load_records(run_dir)
+    first = config.generations - config.adult_reevaluation + 1
+    rows = records.empty_rows()
+    try:
+        for generation, group in frame[frame.generation >= first].groupby("generation", sort=True):
+            genotypes = np.stack(group.genotype.to_numpy())
+            seed = int(np.random.SeedSequence([config.seed, generation, 1]).generate_state(1, np.uint32)[0])
+            fitness, info, morphology = evaluator.evaluate(genotypes, int(generation), seed)
+            _append_rows(rows, config.seed, int(generation), group.member.to_numpy(), group.parent.to_numpy(),
+                         genotypes, fitness, info, morphology)
+    finally:
+        evaluator.close()
+    records.write_table_atomic(run_dir / records.ADULT_REEVALUATION, rows)
+
+
+def _append_rows(rows, seed, generation, member_ids, parent_ids, genotypes, fitness, info, morphology):
     n = len(genotypes)
     rows["seed"].extend([seed] * n)
     rows["generation"].extend([generation] * n)
     rows["index"].extend(range(n))
-    rows["member"].extend(optimizer.member_ids.tolist())
-    rows["parent"].extend(optimizer.parent_ids.tolist())
+    rows["member"].extend(np.asarray(member_ids).tolist())
+    rows["parent"].extend(np.asarray(parent_ids).tolist())
     rows["fitness"].extend(fitness.tolist())
     rows["revolutions"].extend(np.asarray(info["revolutions"], dtype=float).tolist())
     rows["rolled"].extend(np.asarray(info["rolled"], dtype=bool).tolist())

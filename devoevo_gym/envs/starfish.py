@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from functools import lru_cache
 
@@ -18,6 +19,8 @@ from devoevo_gym.physics import World
 from devoevo_gym.robots import starfish as sf
 
 FRAME_STEPS = 10                    # physics steps between rendered frames (20 fps)
+GROWTH_START, GROWTH_END = 10.0, 40.0   # evo-devo: the robot grows between these times (s)
+GROWTH_STEPS = 10                   # ... its rest lengths updated every this many steps
 RENDER_FPS = round(1 / (FRAME_STEPS * sf.DT))
 DIVERGED_REWARD = 0.0               # reward of an episode whose simulation blew up
 MAX_COORDINATE = 1e6                # |position| beyond this (m) counts as diverged
@@ -62,25 +65,39 @@ def episode_steps(episode_time: float) -> int:
     return round(episode_time / sf.DT)
 
 
-def run_gaits(world: World, genotypes, on_frame=None, steps: int = sf.EPISODE_STEPS) -> dict:
+def growth_size(t: float, start, end):
+    """Evo-devo size at time t: ``start`` until 10 s, linear to ``end`` at 40 s, then ``end``."""
+    p = min(max((t - GROWTH_START) / (GROWTH_END - GROWTH_START), 0.0), 1.0)
+    return np.asarray(start) + (np.asarray(end) - np.asarray(start)) * p
+
+
+def run_gaits(world: World, genotypes, on_frame=None, steps: int = sf.EPISODE_STEPS, growth=None) -> dict:
     """Simulate whole gait episodes (settling then actuation) for every lane.
 
     :param genotypes: (n_bodies, 24) normalised genotypes (validated).
     :param on_frame: called with the world every FRAME_STEPS steps (rendering).
     :param steps: episode length in physics steps (60 s by default).
+    :param growth: ``(start_sizes, end_sizes)``, each (n_bodies,): grow the
+        robots within the episode (evo-devo), the world having been built at
+        the start sizes; rest lengths are updated every GROWTH_STEPS steps.
     :returns: arrays (n_bodies,): fitness, distance, revolutions, rolled, finite.
     """
     amplitude, phase = sf.decode(genotypes)
     if amplitude.shape[0] != world.n_bodies:
         raise ValueError(f"expected {world.n_bodies} genotypes, got {amplitude.shape[0]}")
     world.set_gait(sf.muscle_channels(amplitude.T), sf.muscle_channels(phase.T))
-    if on_frame is None:
-        stops = [sf.SETTLE_STEPS, steps]
-    else:
+    stops = {sf.SETTLE_STEPS, steps}
+    if on_frame is not None:
         on_frame(world)
-        stops = sorted(set(range(FRAME_STEPS, steps + 1, FRAME_STEPS)) | {sf.SETTLE_STEPS, steps})
+        stops |= set(range(FRAME_STEPS, steps + 1, FRAME_STEPS))
+    growth_from = round(GROWTH_START / sf.DT)
+    growth_to = round(GROWTH_END / sf.DT)
+    if growth is not None:
+        stops |= set(range(growth_from, min(growth_to, steps) + 1, GROWTH_STEPS))
     x0 = angle0 = None
-    for stop in stops:
+    for stop in sorted(stops):
+        if growth is not None and growth_from <= world.step <= growth_to:
+            world.set_rest_lengths(*sf.rest_lengths(growth_size(world.step * sf.DT, *growth)))
         world.run(stop - world.step)
         if stop == sf.SETTLE_STEPS:
             n = world.n_bodies
@@ -94,6 +111,23 @@ def run_gaits(world: World, genotypes, on_frame=None, steps: int = sf.EPISODE_ST
     revolutions = np.where(finite, (world.track_angle[:n] - angle0) / (2 * math.pi), 0.0)
     return {"fitness": distance, "distance": distance, "revolutions": revolutions,
             "rolled": np.abs(revolutions) >= sf.ROLL_REVOLUTIONS, "finite": finite}
+
+
+def _check_growth(size):
+    if size is None:
+        return None
+    if not (isinstance(size, (int, float)) and math.isfinite(size) and size > 0):
+        raise ValueError(f"growth_start_size must be a finite number > 0, got {size!r}")
+    return float(size)
+
+
+def _gait_world(morphologies, keys, noise_std, growth_start_size):
+    """The World of a gait episode and its growth (None, or start and end sizes)."""
+    if growth_start_size is None:
+        return make_world(morphologies, keys, noise_std), None
+    children = [dataclasses.replace(m, size=growth_start_size) for m in morphologies]
+    ends = np.array([m.size for m in morphologies])
+    return make_world(children, keys, noise_std), (np.full(len(ends), growth_start_size), ends)
 
 
 def draw_starfish(world: World, lane: int = 0, width: int = 640, height: int = 400) -> np.ndarray:
@@ -197,6 +231,7 @@ class StarfishGaitEnv(gym.Env):
     | morphology    | adult        | a ``Morphology`` (or dict / 4-sequence)   |
     | motor_noise   | True         | False switches the motor noise off        |
     | episode_time  | 60.0         | episode length in s (settling included)   |
+    | growth_start_size | None     | evo-devo: grow within the episode from this size (10 s) to the morphology's (40 s) |
     | render_mode   | None         | "rgb_array" or "human"                    |
 
     ``set_morphology(m)`` changes the morphology from the next ``reset``.
@@ -213,8 +248,9 @@ class StarfishGaitEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": RENDER_FPS}
 
     def __init__(self, morphology=None, motor_noise: bool = True, episode_time: float = sf.EPISODE_TIME,
-                 render_mode=None):
+                 growth_start_size=None, render_mode=None):
         self.steps = episode_steps(episode_time)
+        self.growth_start_size = _check_growth(growth_start_size)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; use one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
@@ -243,7 +279,8 @@ class StarfishGaitEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         genotype = _check_action_array(action, GENOTYPE_SPACE.shape, "StarfishGait")
         genotype = sf.check_genotypes(genotype)
-        world = make_world([self.morphology], [self._key], sf.MOTOR_NOISE_STD * self.motor_noise)
+        world, growth = _gait_world([self.morphology], [self._key], sf.MOTOR_NOISE_STD * self.motor_noise,
+                                    self.growth_start_size)
         on_frame = None
         if self.render_mode is not None:
             self.episode_frames = []
@@ -254,7 +291,7 @@ class StarfishGaitEnv(gym.Env):
                 if self._viewer is not None:
                     self._viewer.show(frame)
 
-        result = run_gaits(world, genotype, on_frame, self.steps)
+        result = run_gaits(world, genotype, on_frame, self.steps, growth)
         self._key = None    # one step per episode
         info = {k: (bool(v[0]) if v.dtype == bool else float(v[0])) for k, v in result.items() if k != "fitness"}
         info["diverged"] = not info["finite"]
@@ -335,12 +372,13 @@ class StarfishGaitVectorEnv(_StarfishVectorBase):
     metadata = {"render_modes": [], "render_fps": RENDER_FPS, "autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, num_envs: int = 1, morphology=None, motor_noise: bool = True,
-                 episode_time: float = sf.EPISODE_TIME, render_mode=None):
+                 episode_time: float = sf.EPISODE_TIME, growth_start_size=None, render_mode=None):
         if render_mode is not None:
             raise ValueError("StarfishGaitVectorEnv does not render; use the single env or "
                              "devoevo_gym.rendering.record_gait for videos")
         super().__init__(num_envs, morphology, motor_noise)
         self.steps = episode_steps(episode_time)
+        self.growth_start_size = _check_growth(growth_start_size)
         self.render_mode = None
         self.single_observation_space = MORPHOLOGY_SPACE
         self.single_action_space = GENOTYPE_SPACE
@@ -362,8 +400,9 @@ class StarfishGaitVectorEnv(_StarfishVectorBase):
             raise RuntimeError("call reset() before step()")
         genotypes = _check_action_array(actions, self.action_space.shape, "StarfishGait vector env")
         genotypes = sf.check_genotypes(genotypes)
-        world = make_world(self.morphologies, self._keys, sf.MOTOR_NOISE_STD * self.motor_noise)
-        result = run_gaits(world, genotypes, steps=self.steps)
+        world, growth = _gait_world(self.morphologies, self._keys, sf.MOTOR_NOISE_STD * self.motor_noise,
+                                    self.growth_start_size)
+        result = run_gaits(world, genotypes, steps=self.steps, growth=growth)
         final_obs = self._observations()
         n = self.num_envs
         infos = {k: result[k] for k in ("distance", "revolutions", "rolled", "finite")}

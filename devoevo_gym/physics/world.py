@@ -202,6 +202,15 @@ class World:
         self.ch_offset[:, :self.n_bodies] = offset
         self._repad()
 
+    def set_rest_lengths(self, rest, muscle_rest0, muscle_gain):
+        """Change the bodies' rest lengths (growth): springs (S, n), muscles (M, n) each."""
+        n = self.n_bodies
+        self.rest[:, :n] = rest
+        self.act_rest0[:, :n] = muscle_rest0
+        self.act_gain[:, :n] = muscle_gain
+        for a in (self.rest, self.act_rest0, self.act_gain):
+            a[:, n:] = a[:, :1]
+
     def _repad(self):
         n = self.n_bodies
         for a in (self.ch_amp, self.ch_cos, self.ch_sin, self.ch_offset):

@@ -120,6 +120,29 @@ def rest_positions(size: float = 1.0) -> np.ndarray:
     return pos
 
 
+def _rest_coefficients():
+    """Each spring's rest length is sqrt(a^2 + (b h)^2): a from the widths, b from the heights."""
+    pos0, pos1 = rest_positions(0.0), rest_positions(1.0 / SECTION_HEIGHT)   # h = 0 and h = 1
+    d0 = pos0[SPRINGS[:, 1]] - pos0[SPRINGS[:, 0]]
+    d1 = pos1[SPRINGS[:, 1]] - pos1[SPRINGS[:, 0]]
+    a = np.sqrt((d0 ** 2).sum(axis=1))
+    b = np.sqrt(np.maximum((d1 ** 2).sum(axis=1) - a ** 2, 0.0))
+    return a, b
+
+
+_REST_A, _REST_B = _rest_coefficients()
+
+
+def rest_lengths(size) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rest lengths for size coefficient(s) ``size`` (shape (n,)): springs (S, n),
+    muscle rest0 (M, n) and muscle gains (M, n), as :func:`build_body` sets them."""
+    size = np.atleast_1d(np.asarray(size, dtype=float))
+    h = SECTION_HEIGHT * size
+    rest = np.sqrt(_REST_A[:, None] ** 2 + (_REST_B[:, None] * h[None]) ** 2)
+    rest0 = np.broadcast_to(h, (N_MUSCLES, len(h)))
+    return rest, rest0, MUSCLE_SIGNS[:, None] * h[None]
+
+
 def build_body(morphology: Morphology) -> Body:
     """The starfish for the given morphology, dropped just above the floor."""
     m = Morphology.coerce(morphology)

@@ -1,0 +1,123 @@
+"""Analyses on synthetic records with known answers; the report on a real run; evo-devo growth."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from agents import analysis
+from agents.cli import main as cli_main
+
+
+def synthetic_run(condition="c", seed=1, generations=60, n=4, fitness=None):
+    """A run where member g*n + i (generation g) has fitness fitness(g, i); parents are -1."""
+    rows = []
+    for g in range(1, generations + 1):
+        for i in range(n):
+            f = fitness(g, i) if fitness else float(g * 10 + i)
+            rows.append(dict(condition=condition, seed=seed, generation=g, index=i, member=(g - 1) * n + i,
+                             parent=-1, fitness=f, rolled=(i == n - 1), genotype=[0.0] * 3))
+    return pd.DataFrame(rows)
+
+
+def test_final_fitness_is_the_mean_of_ten_best_in_the_last_50_generations():
+    frame = synthetic_run(generations=60, n=4)
+    # last 50 generations are 11..60; the ten best are generation 60 (603, 602, 601, 600),
+    # 59 (593, ..., 590) and 58 (583, 582)
+    expected = np.mean([603, 602, 601, 600, 593, 592, 591, 590, 583, 582])
+    final = analysis.final_fitness(frame)
+    assert final.final.iloc[0] == pytest.approx(expected)
+    assert bool(final.rolled.iloc[0])            # the best member (index 3) rolled
+    # a huge fitness before the window does not count
+    frame.loc[frame.generation == 5, "fitness"] = 1e6
+    assert analysis.final_fitness(frame).final.iloc[0] == pytest.approx(expected)
+
+
+def test_hand_built_genealogy():
+    # 0 (root) -> 1 -> 3 ; 0 -> 2 ; 3 re-evaluated as a surviving parent in generation 4
+    g = {0: [0, 0, 0], 1: [3, 4, 0], 2: [1, 0, 0], 3: [3, 4, 12]}
+    rows = [
+        (1, 0, 0, -1, 1.0), (2, 0, 0, 0, 1.0), (2, 1, 1, 0, 2.0), (2, 2, 2, 0, 0.5),
+        (3, 0, 1, 1, 2.0), (3, 1, 3, 1, 5.0), (4, 0, 3, 3, 6.0),
+    ]
+    frame = pd.DataFrame([dict(condition="c", seed=1, generation=gen, index=i, member=m, parent=p,
+                               fitness=f, rolled=False, genotype=g[m]) for gen, i, m, p, f in rows])
+    lineage = analysis.lineage_table(frame)
+    assert lineage.loc[3, "born"] == 3 and lineage.loc[3, "parent"] == 1
+    assert analysis.ancestry(lineage, 3) == [0, 1, 3]
+    assert analysis.genealogy_distance(lineage, 3) == pytest.approx(5.0 + 12.0)
+    assert analysis.genealogy_distance(lineage, 3, since_generation=2) == pytest.approx(12.0)
+    assert analysis.genealogy_distance(lineage, 2) == pytest.approx(1.0)
+    assert analysis.champion(frame) == 3
+    md = analysis.champion_mutation_distances(frame)
+    assert md.tolist() == [0.0, 5.0, 12.0, 0.0]
+
+
+def test_paired_test_detects_a_known_effect():
+    rng = np.random.default_rng(0)
+    a = rng.normal(100, 10, 40)
+    shifted = analysis.paired_test(a, a + 15 + rng.normal(0, 3, 40))
+    same = analysis.paired_test(a, a + rng.normal(0, 3, 40))
+    assert shifted["wilcoxon_p"] < 1e-6 and analysis.stars(shifted["wilcoxon_p"]) == "***"
+    assert same["wilcoxon_p"] > 0.01 and analysis.stars(same["wilcoxon_p"]) == "n.s."
+    assert shifted["mean_difference"] == pytest.approx(15, abs=1.5)
+    # pairing by seed uses the common seeds only, in seed order
+    final = pd.DataFrame({"condition": ["a"] * 3 + ["b"] * 3, "seed": [1, 2, 3, 3, 2, 9],
+                          "final": [1.0, 2.0, 3.0, 5.0, 4.0, 100.0]})
+    assert analysis.paired_by_seed(final, "a", "b")["n"] == 2
+    assert analysis.paired_by_seed(final, "a", "b")["mean_difference"] == pytest.approx(2.0)
+
+
+def test_confidence_intervals():
+    values = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
+    mean, half = analysis.mean_with_ci(values, 0.99)
+    assert mean == 3.0 and half == pytest.approx(4.604 * np.std(values, ddof=1) / np.sqrt(5), rel=1e-3)
+    median, (lo, hi) = analysis.bootstrap_median_ci(np.arange(101.0), resamples=2000)
+    assert median == 50.0 and lo < 50 < hi and hi - lo < 30
+
+
+def test_genealogy_fitness_correlation_and_pca():
+    summary = pd.DataFrame({"condition": ["c"] * 5, "seed": range(5), "genealogy_distance": [1, 2, 3, 4, 5.0],
+                            "final": [10, 20, 30, 40, 50.0]})
+    corr = analysis.genealogy_fitness_correlation(summary)
+    assert corr.pearson_r.iloc[0] == pytest.approx(1.0)
+    points = np.array([[0, 0, 1], [1, 1, 1], [2, 2, 1], [3, 3, 1.0]])
+    xy = analysis.pca(points)
+    assert np.allclose(np.abs(xy[:, 0]), [2.1213, 0.7071, 0.7071, 2.1213], atol=1e-3)
+    assert np.allclose(xy[:, 1], 0, atol=1e-9)
+    assert analysis.rolling_mean(np.r_[np.zeros(50), 101.0, np.zeros(50)], 101)[50] == pytest.approx(1.0)
+
+
+def test_report_on_a_tiny_real_run(tmp_path):
+    common = ["--generations", "3", "--seeds", "1-3", "--population", "1+2", "--episode-time", "12",
+              "--checkpoint-every", "3", "--quiet"]
+    assert cli_main(["evolve", "--schedule", "adult", "--out", str(tmp_path / "adult")] + common) == 0
+    assert cli_main(["evolve", "--schedule", "mass:0.125@3", "--out", str(tmp_path / "mass0.125")] + common) == 0
+    assert cli_main(["report", str(tmp_path / "adult"), str(tmp_path / "mass0.125"),
+                     "--out", str(tmp_path / "report")]) == 0
+    report = (tmp_path / "report" / "report.md").read_text()
+    for name in ("fig3a_runs", "fig3b_fitness", "fig3c_final_fitness", "fig4_rolling", "fig5a_genealogy_pca",
+                 "fig5b_mutation_distance", "fig5d_genealogy_fitness", "fig7c_fitness_vs_evaluations"):
+        for ext in ("png", "svg"):
+            assert (tmp_path / "report" / f"{name}.{ext}").stat().st_size > 5_000
+        assert f"({name}.png)" in report
+    assert "| adult | 3 | 3 |" in report and "| mass0.125 | 3 | 3 |" in report
+    assert cli_main(["report", str(tmp_path / "nothing"), "--out", str(tmp_path / "r2")]) == 2
+
+
+def test_evo_devo_growth_within_an_episode():
+    from devoevo_gym import Morphology
+    from devoevo_gym.envs.starfish import _gait_world, growth_size, run_gaits
+    from devoevo_gym.robots import starfish as sf
+
+    assert [float(growth_size(t, 0.5, 1.0)) for t in (0, 10, 25, 40, 60)] == [0.5, 0.5, 0.75, 1.0, 1.0]
+    world, growth = _gait_world([Morphology()], [1], 0.0, 0.5)
+    seen = {}
+
+    def record(w):
+        seen[round(w.step * sf.DT, 3)] = w.act_rest0[0, 0] / sf.SECTION_HEIGHT   # section height -> size
+
+    run_gaits(world, np.full((1, 24), 0.5), on_frame=record, growth=growth)
+    # sizes are set at the start of each 0.05 s chunk
+    assert seen[0.0] == 0.5 and seen[10.0] == pytest.approx(0.5, abs=0.01)
+    assert seen[25.0] == pytest.approx(0.75, abs=0.01)
+    assert seen[40.0] == pytest.approx(1.0, abs=0.01) and seen[60.0] == 1.0
