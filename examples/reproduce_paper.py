@@ -1,6 +1,6 @@
 """A scaled reproduction of the paper's main result, with its figures.
 
-    python examples/reproduce_paper.py [--seeds 8] [--generations 500] [--workers 2]
+    python examples/reproduce_paper.py [--seeds 1-8] [--generations 400] [--workers 2]
 
 Adult evolution vs. the developmental muscle model (size 0.5 -> 1, stiffness
 s^2, mass s^3) with the paper's fast-development setting (population 2 + 5,
@@ -21,7 +21,7 @@ from agents.executors import run_many
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="1-8")
-    parser.add_argument("--generations", type=int, default=500)
+    parser.add_argument("--generations", type=int, default=400)
     parser.add_argument("--population", default="2+5")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--executor", default="local")

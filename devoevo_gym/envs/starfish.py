@@ -499,7 +499,8 @@ class StarfishEnv(gym.Env):
     ## Episode End
     Truncated at 60 s after the drop (1012 steps at ``frame_skip`` 10; the
     last step is shorter).  Terminated, with ``info["diverged"]``, if the
-    simulation diverges.
+    simulation diverges.  ``info``: ``distance`` and ``revolutions`` since the
+    start of actuation, ``diverged``.
 
     ## Arguments
     | kwarg       | default | meaning                                 |
