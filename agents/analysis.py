@@ -211,6 +211,13 @@ def _conditions(frame):
     return list(dict.fromkeys(frame.condition))
 
 
+def _mean_band(ax, x, table, label, confidence):
+    """A mean curve over the columns (runs) of ``table`` with its CI band."""
+    mean, half = mean_with_ci(table.to_numpy(), confidence, axis=1)
+    line, = ax.plot(x, mean, label=label)
+    ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
+
+
 def figure_fitness_curves(frame, ax=None, confidence=0.99):
     """Mean best-of-generation fitness per condition with the CI of the mean (Fig. 3B)."""
     plt = _plt()
@@ -220,9 +227,7 @@ def figure_fitness_curves(frame, ax=None, confidence=0.99):
     best = best_per_generation(frame)
     for condition in _conditions(frame):
         table = best[best.condition == condition].pivot(index="generation", columns="seed", values="best").dropna()
-        mean, half = mean_with_ci(table.to_numpy(), confidence, axis=1)
-        line, = ax.plot(table.index, mean, label=f"{condition} ({table.shape[1]} runs)")
-        ax.fill_between(table.index, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
+        _mean_band(ax, table.index, table, f"{condition} ({table.shape[1]} runs)", confidence)
     ax.set_xlabel("generation")
     ax.set_ylabel("best fitness of the generation (m)")
     ax.set_title(f"Mean best fitness, {confidence:.0%} CI of the mean")
@@ -372,9 +377,7 @@ def figure_fitness_vs_evaluations(frame, confidence=0.99):
         b = best[best.condition == condition]
         table = b.pivot(index="generation", columns="seed", values="best").dropna()
         evals = b.groupby("generation").n.first().cumsum().loc[table.index]
-        mean, half = mean_with_ci(table.to_numpy(), confidence, axis=1)
-        line, = ax.plot(evals, mean, label=condition)
-        ax.fill_between(evals, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
+        _mean_band(ax, evals, table, condition, confidence)
     ax.set_xlabel("fitness evaluations")
     ax.set_ylabel("best fitness of the generation (m)")
     ax.legend(frameon=False, fontsize=8)

@@ -49,10 +49,22 @@ def rigid_strain(positions, springs, rest):
     return float(strain.max()) if np.isfinite(strain).all() else float("inf")
 
 
-def _result(x0, x1, worst_strain):
-    finite = bool(np.isfinite(x1) and np.isfinite(worst_strain))
-    return {"fitness": float(x1 - x0) if finite else float("nan"),
-            "max_rigid_strain": worst_strain, "finite": finite}
+def _play(genotype, body, rng, nodes, set_rest, advance) -> dict:
+    """The episode loop shared by both peers: gait, settling, fitness, worst rigid strain."""
+    amplitude, phase = _gait_commands(genotype)
+    x0, worst = None, 0.0
+    for step in range(sf.EPISODE_STEPS):
+        if step == sf.SETTLE_STEPS:
+            x0 = np.mean([nodes[i].position.x for i in sf.HEXAGON])
+        for m, r in zip(sf.MUSCLE_SPRINGS, _muscle_rests(step * sf.DT, amplitude, phase, sf.SECTION_HEIGHT, rng)):
+            set_rest(m, float(r))
+        advance()
+        if step % STRAIN_EVERY == 0:
+            pos = np.array([[n.position.x, n.position.y] for n in nodes])
+            worst = max(worst, rigid_strain(pos, body.springs, body.rest))
+    x1 = np.mean([nodes[i].position.x for i in sf.HEXAGON])
+    finite = bool(np.isfinite(x1) and np.isfinite(worst))
+    return {"fitness": float(x1 - x0) if finite else float("nan"), "max_rigid_strain": worst, "finite": finite}
 
 
 def run_pymunk(genotype, substeps: int = 3, seed: int = 0) -> dict:
@@ -80,22 +92,14 @@ def run_pymunk(genotype, substeps: int = 3, seed: int = 0) -> dict:
         s = pymunk.DampedSpring(nodes[a], nodes[e], (0, 0), (0, 0), float(rest), float(k), _damping(k))
         space.add(s)
         springs.append(s)
-    amplitude, phase = _gait_commands(genotype)
-    h = sf.SECTION_HEIGHT
-    x0, worst = None, 0.0
-    for step in range(sf.EPISODE_STEPS):
-        t = step * sf.DT
-        if step == sf.SETTLE_STEPS:
-            x0 = np.mean([nodes[i].position.x for i in sf.HEXAGON])
-        for m, r in zip(sf.MUSCLE_SPRINGS, _muscle_rests(t, amplitude, phase, h, rng)):
-            springs[m].rest_length = float(r)
+    def set_rest(m, r):
+        springs[m].rest_length = r
+
+    def advance():
         for _ in range(substeps):
             space.step(sf.DT / substeps)
-        if step % STRAIN_EVERY == 0:
-            pos = np.array([[n.position.x, n.position.y] for n in nodes])
-            worst = max(worst, rigid_strain(pos, body.springs, body.rest))
-    x1 = np.mean([nodes[i].position.x for i in sf.HEXAGON])
-    return _result(x0, x1, worst)
+
+    return _play(genotype, body, rng, nodes, set_rest, advance)
 
 
 def run_box2d(genotype, substeps: int = 6, seed: int = 0, velocity_iterations: int = 5) -> dict:
@@ -122,19 +126,11 @@ def run_box2d(genotype, substeps: int = 6, seed: int = 0, velocity_iterations: i
                                       frequencyHz=math.sqrt(k / reduced) / (2 * math.pi), dampingRatio=1.0)
         j.length = float(rest)
         joints.append(j)
-    amplitude, phase = _gait_commands(genotype)
-    h = sf.SECTION_HEIGHT
-    x0, worst = None, 0.0
-    for step in range(sf.EPISODE_STEPS):
-        t = step * sf.DT
-        if step == sf.SETTLE_STEPS:
-            x0 = np.mean([nodes[i].position.x for i in sf.HEXAGON])
-        for m, r in zip(sf.MUSCLE_SPRINGS, _muscle_rests(t, amplitude, phase, h, rng)):
-            joints[m].length = float(r)
+    def set_rest(m, r):
+        joints[m].length = r
+
+    def advance():
         for _ in range(substeps):
             world.Step(sf.DT / substeps, velocity_iterations, 1)
-        if step % STRAIN_EVERY == 0:
-            pos = np.array([[n.position.x, n.position.y] for n in nodes])
-            worst = max(worst, rigid_strain(pos, body.springs, body.rest))
-    x1 = np.mean([nodes[i].position.x for i in sf.HEXAGON])
-    return _result(x0, x1, worst)
+
+    return _play(genotype, body, rng, nodes, set_rest, advance)

@@ -8,7 +8,25 @@ import numpy as np
 from devoevo_gym.development import Schedule, parse_schedule
 
 
-class MorphologySchedule(gym.Wrapper):
+class _ScheduleState:
+    """The schedule, the generation and the episode count of both wrappers."""
+
+    def _init_schedule(self, schedule, episodes_per_generation, generation):
+        if episodes_per_generation is not None and int(episodes_per_generation) < 1:
+            raise ValueError(f"episodes_per_generation must be >= 1, got {episodes_per_generation}")
+        self.schedule: Schedule = parse_schedule(schedule)
+        self.episodes_per_generation = episodes_per_generation
+        self._episodes = 0
+        self.set_generation(generation)
+
+    def set_generation(self, generation: int) -> None:
+        """Use the morphology of ``generation`` from the next reset on."""
+        self.morphology = self.schedule(generation)
+        self.generation = int(generation)
+        self._hand_over(self.morphology)
+
+
+class MorphologySchedule(_ScheduleState, gym.Wrapper):
     """Give the wrapped env the morphology of the current generation.
 
     Either advance explicitly with :meth:`set_generation` (what the evolution
@@ -25,19 +43,11 @@ class MorphologySchedule(gym.Wrapper):
 
     def __init__(self, env: gym.Env, schedule, episodes_per_generation: int | None = None,
                  generation: int = 1):
-        super().__init__(env)
-        if episodes_per_generation is not None and int(episodes_per_generation) < 1:
-            raise ValueError(f"episodes_per_generation must be >= 1, got {episodes_per_generation}")
-        self.schedule: Schedule = parse_schedule(schedule)
-        self.episodes_per_generation = episodes_per_generation
-        self._episodes = 0
-        self.set_generation(generation)
+        gym.Wrapper.__init__(self, env)
+        self._init_schedule(schedule, episodes_per_generation, generation)
 
-    def set_generation(self, generation: int) -> None:
-        """Use the morphology of ``generation`` from the next reset on."""
-        self.morphology = self.schedule(generation)
-        self.generation = int(generation)
-        self.env.get_wrapper_attr("set_morphology")(self.morphology)
+    def _hand_over(self, morphology):
+        self.env.get_wrapper_attr("set_morphology")(morphology)
 
     def reset(self, **kwargs):
         if self.episodes_per_generation is not None:
@@ -47,7 +57,7 @@ class MorphologySchedule(gym.Wrapper):
         return self.env.reset(**kwargs)
 
 
-class MorphologyScheduleVector(gym.vector.VectorWrapper):
+class MorphologyScheduleVector(_ScheduleState, gym.vector.VectorWrapper):
     """:class:`MorphologySchedule` for our vector envs: every sub-env gets the generation's morphology.
 
     With ``episodes_per_generation``, the generation advances once that many
@@ -55,18 +65,11 @@ class MorphologyScheduleVector(gym.vector.VectorWrapper):
     """
 
     def __init__(self, env, schedule, episodes_per_generation: int | None = None, generation: int = 1):
-        super().__init__(env)
-        if episodes_per_generation is not None and int(episodes_per_generation) < 1:
-            raise ValueError(f"episodes_per_generation must be >= 1, got {episodes_per_generation}")
-        self.schedule: Schedule = parse_schedule(schedule)
-        self.episodes_per_generation = episodes_per_generation
-        self._episodes = 0
-        self.set_generation(generation)
+        gym.vector.VectorWrapper.__init__(self, env)
+        self._init_schedule(schedule, episodes_per_generation, generation)
 
-    def set_generation(self, generation: int) -> None:
-        self.morphology = self.schedule(generation)
-        self.generation = int(generation)
-        self.env.unwrapped.set_morphology(self.morphology)
+    def _hand_over(self, morphology):
+        self.env.unwrapped.set_morphology(morphology)
 
     def step(self, actions):
         result = self.env.step(actions)

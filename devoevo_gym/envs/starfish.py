@@ -182,7 +182,32 @@ class _HumanViewer:
             self.figure = None
 
 
-class StarfishGaitEnv(gym.Env):
+class _StarfishEnvBase(gym.Env):
+    """Morphology bookkeeping and the human viewer, shared by the two single envs."""
+
+    def _init_common(self, morphology, motor_noise, render_mode):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"unknown render_mode {render_mode!r}; use one of {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        self.motor_noise = bool(motor_noise)
+        self._pending = Morphology.coerce(morphology) if morphology is not None else Morphology()
+        self.morphology = self._pending
+        self._viewer = _HumanViewer() if render_mode == "human" else None
+
+    def set_morphology(self, morphology) -> None:
+        """Use ``morphology`` from the next reset on."""
+        self._pending = Morphology.coerce(morphology)
+
+    def _start_episode(self, seed):
+        super().reset(seed=seed)
+        self.morphology = self._pending
+
+    def close(self):
+        if self._viewer is not None:
+            self._viewer.close()
+
+
+class StarfishGaitEnv(_StarfishEnvBase):
     """The paper's task: one step evaluates a whole 60 s open-loop gait.
 
     ## Description
@@ -251,25 +276,14 @@ class StarfishGaitEnv(gym.Env):
                  growth_start_size=None, render_mode=None):
         self.steps = episode_steps(episode_time)
         self.growth_start_size = _check_growth(growth_start_size)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"unknown render_mode {render_mode!r}; use one of {self.metadata['render_modes']}")
-        self.render_mode = render_mode
+        self._init_common(morphology, motor_noise, render_mode)
         self.observation_space = MORPHOLOGY_SPACE
         self.action_space = GENOTYPE_SPACE
-        self.motor_noise = bool(motor_noise)
-        self._pending = Morphology.coerce(morphology) if morphology is not None else Morphology()
-        self.morphology = self._pending
         self._key = None
         self.episode_frames = []
-        self._viewer = _HumanViewer() if render_mode == "human" else None
-
-    def set_morphology(self, morphology) -> None:
-        """Use ``morphology`` from the next reset on."""
-        self._pending = Morphology.coerce(morphology)
 
     def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.morphology = self._pending
+        self._start_episode(seed)
         self._key = _new_key(self.np_random)
         self.episode_frames = []
         return self.morphology.as_array(), {}
@@ -304,10 +318,6 @@ class StarfishGaitEnv(gym.Env):
             world = make_world([self.morphology], [0], 0.0)
             return draw_starfish(world)
         return None
-
-    def close(self):
-        if self._viewer is not None:
-            self._viewer.close()
 
 
 class _StarfishVectorBase(VectorEnv):
@@ -461,7 +471,7 @@ def _apply_commands(world: World, commands: np.ndarray) -> None:
     world.set_offsets(sf.muscle_channels(groups))
 
 
-class StarfishEnv(gym.Env):
+class StarfishEnv(_StarfishEnvBase):
     """Closed-loop control of the starfish, for reinforcement learning.
 
     ## Description
@@ -523,26 +533,15 @@ class StarfishEnv(gym.Env):
     def __init__(self, morphology=None, frame_skip: int = 10, motor_noise: bool = True, render_mode=None):
         if int(frame_skip) < 1:
             raise ValueError(f"frame_skip must be >= 1, got {frame_skip}")
-        if render_mode is not None and render_mode not in ("rgb_array", "human"):
-            raise ValueError(f"unknown render_mode {render_mode!r}; use 'rgb_array' or 'human'")
         self.frame_skip = int(frame_skip)
         self.metadata = dict(self.metadata, render_fps=max(1, round(1 / (self.frame_skip * sf.DT))))
-        self.render_mode = render_mode
-        self.motor_noise = bool(motor_noise)
+        self._init_common(morphology, motor_noise, render_mode)
         self.observation_space = spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
         self.action_space = COMMAND_SPACE
-        self._pending = Morphology.coerce(morphology) if morphology is not None else Morphology()
-        self.morphology = self._pending
         self.world = None
-        self._viewer = _HumanViewer() if render_mode == "human" else None
-
-    def set_morphology(self, morphology) -> None:
-        """Use ``morphology`` from the next reset on."""
-        self._pending = Morphology.coerce(morphology)
 
     def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.morphology = self._pending
+        self._start_episode(seed)
         self.world = _settled_world([self.morphology], [_new_key(self.np_random)],
                                     sf.MOTOR_NOISE_STD * self.motor_noise)
         self.state = _ClosedLoopState(self.world, sf.SETTLE_STEPS)
@@ -584,10 +583,6 @@ class StarfishEnv(gym.Env):
             self._viewer.show(frame)
             return None
         return frame
-
-    def close(self):
-        if self._viewer is not None:
-            self._viewer.close()
 
 
 class StarfishVectorEnv(_StarfishVectorBase):
