@@ -63,3 +63,23 @@ def test_ppo_smoke_trains_saves_reloads_and_evaluates(tmp_path):
     assert (tmp_path / "eval.gif").stat().st_size > 10_000
     again = evaluate(out, episodes=1)
     assert again["distance"] == result["distance"]                   # deterministic policy, same seed
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["rl", "train", "--timesteps", "abc", "--out", "x"], "timesteps"),
+    (["rl", "train", "--algo", "dqn", "--out", "x"], "unknown algorithm"),
+    (["rl", "train", "--schedule", "mass", "--out", "x"], "start value"),
+    (["rl", "eval", "no/such/run"], "no trained policy"),
+])
+def test_bad_rl_arguments(tmp_path, monkeypatch, capsys, argv, message):
+    from agents.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    try:
+        code = main(argv)
+    except SystemExit as exit_:          # argparse's own errors
+        code = exit_.code
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+    assert not (tmp_path / "x").exists()
