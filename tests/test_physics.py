@@ -171,3 +171,51 @@ def test_motor_noise_statistics():
     assert values.var() == pytest.approx(1.0, rel=0.02)
     other = np.array([_unit_normal(np.uint64(100), np.uint64(i)) for i in range(200_000)])
     assert abs(np.corrcoef(values, other)[0, 1]) < 0.01
+
+
+# --- the same kernel in 3D ---------------------------------------------------------
+
+def cube_body(size=1.0, radius=0.5, friction=1.0):
+    corners = np.array([[x, y, z] for x in (0, size) for y in (0, size) for z in (0, size)], dtype=float)
+    corners[:, 2] += radius
+    springs = [(i, j) for i in range(8) for j in range(i + 1, 8)]          # all pairs: rigid
+    body = particle_body(corners, springs=springs, friction=friction)
+    body.radius = np.full(8, radius)
+    return body
+
+
+def test_3d_cube_rests_on_its_contact_radius():
+    world = particle_world(cube_body(), gravity=9.81)
+    assert world.pos.shape[0] == 3
+    world.run(2000)
+    assert world.pos[2, :, 0].min() == pytest.approx(0.5, abs=1e-6)       # bottom spheres touch the floor
+    assert np.abs(world.vel).max() < 1e-6
+    assert np.abs(world.spring_lengths()[:, 0] / world.rest[:, 0] - 1).max() < 1e-3
+
+
+def test_3d_friction_is_a_disc():
+    """Sliding diagonally, the cube decelerates at mu_dynamic * g along its velocity."""
+    world = particle_world(cube_body(friction=1.0), gravity=9.81)
+    world.run(500)
+    direction = np.array([3.0, 4.0]) / 5.0
+    world.vel[0] += 2.0 * direction[0]
+    world.vel[1] += 2.0 * direction[1]
+    world.run(20)                                                          # 0.1 s
+    v = world.vel[:2, :, 0].mean(axis=1)
+    assert np.allclose(v / np.linalg.norm(v), direction, atol=1e-6)       # no sideways drift
+    deceleration = (2.0 - np.linalg.norm(v)) / 0.1
+    assert deceleration == pytest.approx(0.5 * 9.81, rel=0.05)
+
+
+def test_3d_restitution_with_radius():
+    body = particle_body([[0.0, 0.0, 3.0]])
+    body.radius = np.array([0.25])
+    world = particle_world(body, gravity=100.0)
+    vz = []
+    for _ in range(300):
+        world.run(1)
+        vz.append(world.vel[2, 0, 0])
+    impact = min(vz)
+    assert impact == pytest.approx(-np.sqrt(2 * 100 * 2.75), rel=0.03)
+    assert max(vz[int(np.argmin(vz)):]) / -impact == pytest.approx(0.2, abs=0.02)
+    assert world.pos[2, 0, 0] >= 0.25 - 1e-9
