@@ -13,6 +13,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from pathlib import Path
 
+from agents.records import RunFolderError
 from agents.runner import RunConfig, run_evolution, run_state
 
 POLL_S = 0.5
@@ -90,15 +91,18 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
     tasks = [(c, str(d)) for c, d in tasks]
     if int(workers) < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    pending = []
+    pending, failures = [], []
     for config, run_dir in tasks:
         if run_state(run_dir)["done"]:
-            run_evolution(config, run_dir)      # checks config and records; nothing left to run
+            try:
+                run_evolution(config, run_dir)      # checks config and records; nothing left to run
+            except RunFolderError as exc:
+                failures.append((run_dir, exc))
         else:
             pending.append((config, run_dir))
     progress = _Progress(tasks, quiet)
     population = _population(tasks[0][0]) if tasks else 0
-    done = len(tasks) - len(pending)
+    done = len(tasks) - len(pending) - len(failures)
     try:
         if executor == "local" and workers == 1:
             for config, run_dir in pending:
@@ -112,23 +116,33 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
                 done += 1
         elif executor == "local":
             with ProcessPoolExecutor(max_workers=int(workers), mp_context=get_context("spawn")) as pool:
-                futures = {pool.submit(_run_task, c.to_dict(), d) for c, d in pending}
-                while futures:
-                    finished, futures = wait(futures, timeout=POLL_S, return_when=FIRST_COMPLETED)
+                futures = {pool.submit(_run_task, c.to_dict(), d): d for c, d in pending}
+                waiting = set(futures)
+                while waiting:
+                    finished, waiting = wait(waiting, timeout=POLL_S, return_when=FIRST_COMPLETED)
                     for f in finished:
-                        f.result()
-                        done += 1
+                        # a failed run does not stop the others; all failures are reported at the end
+                        if f.exception() is not None:
+                            failures.append((futures[f], f.exception()))
+                        else:
+                            done += 1
                     progress.update(done, population)
         elif executor == "ray":
-            done += _run_ray(pending, workers, address, lambda n: progress.update(done + n, population))
+            finished, failed = _run_ray(pending, workers, address, lambda n: progress.update(done + n, population))
+            done += finished
+            failures += failed
         else:
             raise ValueError(f"unknown executor {executor!r}; use 'local' or 'ray'")
     finally:
         progress.close(done)
+    if failures:
+        lines = "; ".join(f"{d}: {e}" for d, e in failures)
+        raise RunFolderError(f"{len(failures)} of {len(tasks)} runs failed: {lines}")
     return [Path(d) for _, d in tasks]
 
 
-def _run_ray(pending, workers, address, on_poll) -> int:
+def _run_ray(pending, workers, address, on_poll):
+    """Run the tasks on Ray; returns (runs finished, [(run_dir, error)])."""
     try:
         import ray
     except ImportError:
@@ -143,15 +157,18 @@ def _run_ray(pending, workers, address, on_poll) -> int:
                      _node_ip_address="127.0.0.1")
     try:
         remote = ray.remote(num_cpus=1)(_run_task)
-        refs = [remote.remote(c.to_dict(), d) for c, d in pending]
-        finished = 0
-        while refs:
-            ready, refs = ray.wait(refs, num_returns=len(refs), timeout=POLL_S)
+        refs = {remote.remote(c.to_dict(), d): d for c, d in pending}
+        waiting, finished, failures = list(refs), 0, []
+        while waiting:
+            ready, waiting = ray.wait(waiting, num_returns=len(waiting), timeout=POLL_S)
             for r in ready:
-                ray.get(r)
-                finished += 1
+                try:
+                    ray.get(r)
+                    finished += 1
+                except Exception as exc:  # noqa: BLE001  (RayTaskError wraps the run's own error)
+                    failures.append((refs[r], getattr(exc, "cause", None) or exc))
             on_poll(finished)
-        return finished
+        return finished, failures
     finally:
         if started_here:
             ray.shutdown()

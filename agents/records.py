@@ -7,6 +7,7 @@ One folder per run (one seed of one condition)::
       _checkpoint.json    last checkpointed generation, optimiser state, record files
       _log.jsonl          timings (wall clock lives here, never in the records)
       _progress.json      latest generation and best fitness, for progress bars
+      _lock               locked by the process running the run
       gen-000001-000050.parquet, gen-000051-000100.parquet, ...
 
 Files starting with ``_`` or ``.`` are skipped by Parquet readers, so a whole
@@ -28,6 +29,7 @@ CONFIG = "_config.json"
 CHECKPOINT = "_checkpoint.json"
 LOG = "_log.jsonl"
 PROGRESS = "_progress.json"
+LOCK = "_lock"              # flock'ed by the process running the run
 ADULT_REEVALUATION = "_adult_reevaluation.parquet"   # evo-devo runs: last generations on the adult robot
 
 SCHEMA = pa.schema([

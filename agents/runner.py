@@ -17,6 +17,7 @@ the executor, worker count or resume point.
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import importlib
 import json
 import time
@@ -180,6 +181,26 @@ def run_evolution(config: RunConfig, run_dir, on_generation=None) -> Path:
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    lock = _lock(run_dir)          # held until this process ends, however it ends
+    try:
+        return _run_locked(config, run_dir, on_generation)
+    finally:
+        lock.close()
+
+
+def _lock(run_dir: Path):
+    """An exclusive lock on the run folder: two processes must never write one run."""
+    handle = open(run_dir / records.LOCK, "a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        raise records.RunFolderError(f"{run_dir} is being run by another process; "
+                                     f"wait for it to finish or stop it first") from None
+    return handle
+
+
+def _run_locked(config: RunConfig, run_dir: Path, on_generation) -> Path:
     start_generation, optimizer, chunks = _prepare(config, run_dir)
     evaluator = Evaluator(config)
     rows = records.empty_rows()

@@ -241,3 +241,27 @@ def test_cli_evolve_status_and_plot(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "adult: 2/2 runs done" in out and "muscle0.5: 2/2 runs done" in out
     assert len(pd.read_parquet(tmp_path / "demo")) == 2 * 2 * 3 * 3
+
+
+def test_a_run_folder_is_locked_while_it_runs(tmp_path):
+    from agents.runner import _lock
+
+    run = tmp_path / "r"
+    run.mkdir()
+    held = _lock(run)
+    try:
+        with pytest.raises(records.RunFolderError, match="another process"):
+            run_evolution(fast_config(generations=1), run)
+    finally:
+        held.close()
+    run_evolution(fast_config(generations=1), run)          # free again
+
+
+def test_one_failing_run_does_not_stop_the_others(tmp_path):
+    tasks = _tasks(tmp_path / "exp", seeds=(1, 2))
+    # seed 2's folder was made by another config: refused, while seed 1 runs to the end
+    other = fast_config(seed=2, generations=1, schedule="mass:0.5@2")
+    run_evolution(other, tasks[1][1])
+    with pytest.raises(records.RunFolderError, match="1 of 2 runs failed.*seed_0002.*different config"):
+        run_many(tasks, workers=2, quiet=True)
+    assert json.loads((tasks[0][1] / records.CHECKPOINT).read_text())["generation"] == 4
