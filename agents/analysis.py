@@ -259,7 +259,10 @@ def figure_final_boxplots(final: pd.DataFrame):
     conditions = list(dict.fromkeys(final.condition))
     data = [final[final.condition == c].final.to_numpy() for c in conditions]
     fig, ax = plt.subplots(figsize=(max(4, 1.3 * len(conditions) + 2), 4))
-    ax.boxplot(data, notch=all(len(d) >= 8 for d in data), flierprops={"marker": "D", "markersize": 4})
+    notch = all(len(d) >= 8 for d in data)
+    # notches: the 99 % bootstrapped confidence interval of the median, as in the paper
+    intervals = [bootstrap_median_ci(d, 0.99, 5000)[1] for d in data] if notch else None
+    ax.boxplot(data, notch=notch, conf_intervals=intervals, flierprops={"marker": "D", "markersize": 4})
     ax.set_xticks(range(1, len(conditions) + 1), conditions, rotation=20)
     top = max(np.max(d) for d in data if len(d))
     for i, c in enumerate(conditions[1:], start=2):
@@ -270,7 +273,7 @@ def figure_final_boxplots(final: pd.DataFrame):
         ax.axhspan(mean - half, mean + half, color="C0", alpha=0.12)
         ax.axhline(mean, color="C0", ls="--", lw=0.8)
     ax.set_ylabel("final fitness (m)")
-    ax.set_title(f"Final fitness (mean of {FINAL_BEST} best, last {FINAL_WINDOW} gen.); vs {conditions[0]}")
+    ax.set_title(f"Final fitness; stars: paired Wilcoxon vs {conditions[0]}", fontsize=10)
     fig.tight_layout()
     return fig
 
