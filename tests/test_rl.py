@@ -83,3 +83,9 @@ def test_bad_rl_arguments(tmp_path, monkeypatch, capsys, argv, message):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
     assert not (tmp_path / "x").exists()
+
+
+def test_sac_smoke(tmp_path):
+    out = train(tmp_path / "sac", algo="sac", timesteps=300, num_envs=2, frame_skip=200, seed=0)
+    result = evaluate(out, episodes=1)
+    assert np.isfinite(result["distance"])

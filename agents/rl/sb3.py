@@ -205,7 +205,10 @@ def train(out, algo: str = "ppo", env_id: str = "DevoEvo/Starfish-v0", timesteps
     (out / "_config.json").write_text(json.dumps(config, indent=1))
     env = VecNormalize(VecMonitor(make_sb3_vec_env(env_id, num_envs, seed, frame_skip=frame_skip)),
                        norm_obs=True, norm_reward=False)
-    kwargs = {"n_steps": max(16, 1024 // num_envs)} if algo == "ppo" else {}
+    if algo == "ppo":
+        kwargs = {"n_steps": max(16, 1024 // num_envs)}
+    else:  # SAC: a replay buffer of 1e6 x 436 floats would take gigabytes
+        kwargs = {"buffer_size": 100_000}
     model = algorithm("MlpPolicy", env, seed=seed, device="cpu", verbose=verbose,
                       tensorboard_log=str(out / "tb"), **kwargs)
     callback = DevelopmentCurriculum(schedule, steps_per_generation)
