@@ -49,20 +49,21 @@ def main():
         print("devoevo-gym runner benchmark (population 5+15 = 20, 60 s episodes)")
         print(f"runner overhead: {o['overhead']:.1%} of the evaluation time "
               f"(records and checkpoints every 4 generations included; {o['evaluations_per_s']:.1f} evals/s)")
-        rows = [("local, 1 worker (in-process)", "local", 1), ("local, 2 workers (process pool)", "local", 2)]
-        try:
-            import ray
-
-            start = time.perf_counter()
-            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
-            print(f"Ray local cluster start-up: {time.perf_counter() - start:.1f} s (not counted below)")
-            rows.append(("Ray, local cluster, 2 CPUs", "ray", 2))
-        except ImportError:
-            ray = None
-            print("Ray not installed: pip install 'devoevo-gym[ray]'")
-        results = {}
+        rows = [("local, 1 worker (in-process)", "local", 1), ("local, 2 workers (process pool)", "local", 2),
+                ("Ray, local cluster, 2 CPUs", "ray", 2)]
+        results, ray = {}, None
         print(f"{'executor':34s} {'wall s':>8s} {'gen/hour':>10s} {'evals/s':>8s} {'speed-up':>9s}")
         for label, executor, workers in rows:
+            if executor == "ray":
+                # started after the local measurements: an idle Ray cluster still takes CPU
+                try:
+                    import ray
+                except ImportError:
+                    print("Ray not installed: pip install 'devoevo-gym[ray]'")
+                    break
+                start = time.perf_counter()
+                ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
+                print(f"  (Ray local cluster start-up: {time.perf_counter() - start:.1f} s, not counted)")
             r = throughput(tmp, label.split()[0] + str(workers), executor, workers)
             results[label] = r
             base = results[rows[0][0]]["wall_s"]
