@@ -269,7 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
     evolve.add_argument("--seeds", help="e.g. 1-100 or 1,4,9 (paired across conditions)")
     evolve.add_argument("--population", default="5+15", help="PARENTS+CHILDREN (default 5+15)")
     evolve.add_argument("--optimizer", default="mu-lambda", help="mu-lambda, cma, or module:Class")
-    evolve.add_argument("--out", help="condition folder (one seed_XXXX run folder per seed)")
+    evolve.add_argument("--out", help="condition folder (a run folder seed_0001, seed_0002, ... per seed)")
     evolve.add_argument("--checkpoint-every", type=_positive_int, default=50)
     evolve.add_argument("--episode-time", type=float, help="episode length in s (default 60, as the paper)")
     evolve.add_argument("--workers", type=_positive_int, default=1, help="parallel runs")

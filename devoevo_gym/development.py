@@ -18,6 +18,7 @@ with ``+`` to compose: ``size:0.5@2000+mass:0.125@1000``.
 
 from __future__ import annotations
 
+import abc
 import math
 import re
 from dataclasses import dataclass
@@ -30,23 +31,25 @@ CHARACTERISTICS = ("size", "stiffness", "mass", "gravity")
 DEFAULT_LENGTH = 2000
 
 
-class Schedule:
+class Schedule(abc.ABC):
     """Base class: ``schedule(generation) -> Morphology``; ``spec`` is its string form."""
 
     def __call__(self, generation: int) -> Morphology:
         return Morphology(**self.coefficients(_check_generation(generation)))
 
+    @abc.abstractmethod
     def coefficients(self, generation: int) -> dict:
-        raise NotImplementedError
+        """The non-adult coefficients at ``generation`` (absent ones are 1)."""
 
     @property
+    @abc.abstractmethod
     def spec(self) -> str:
-        raise NotImplementedError
+        """The compact string form, parsed back by :func:`parse_schedule`."""
 
     @property
+    @abc.abstractmethod
     def length(self) -> int:
         """Last generation of development (0: adult throughout)."""
-        raise NotImplementedError
 
     def __str__(self):
         return self.spec
