@@ -27,49 +27,44 @@ def _run_task(config_dict: dict, run_dir: str) -> str:
 class _Progress:
     """A tqdm bar over all generations of all runs, fed by the run folders."""
 
-    def __init__(self, tasks, quiet: bool):
+    def __init__(self, tasks, quiet: bool, population: int):
         self.tasks = tasks
-        self.total = sum(c.generations for c, _ in tasks)
-        self.quiet = quiet
+        self.population = population
         self.start = time.perf_counter()
         self.bar = None
-        self.initial = self._generations_done()
+        self.initial, _ = self._read()
         if not quiet:
             from tqdm.auto import tqdm
 
-            self.bar = tqdm(total=self.total, initial=self.initial, unit="gen", dynamic_ncols=True,
-                            desc="evolve", smoothing=0.1)
+            self.bar = tqdm(total=sum(c.generations for c, _ in tasks), initial=self.initial, unit="gen",
+                            dynamic_ncols=True, desc="evolve", smoothing=0.1)
 
-    def _generations_done(self):
-        done = 0
+    def _read(self):
+        """Generations done over all runs, and the latest best fitness of each run."""
+        done, best = 0, []
         for config, run_dir in self.tasks:
             try:
-                done += min(run_state(run_dir)["generation"], config.generations)
-            except Exception:  # noqa: BLE001  (a folder being written; counted next time)
-                pass
-        return done
+                state = run_state(run_dir)
+            except Exception:  # noqa: BLE001  (a folder being written: counted next time)
+                continue
+            done += min(state["generation"], config.generations)
+            if state["best_fitness"] is not None:
+                best.append(state["best_fitness"])
+        return done, best
 
-    def update(self, runs_done: int, population: int):
+    def update(self, runs_done: int):
         if self.bar is None:
             return
-        done = self._generations_done()
-        best = []
-        for _, run_dir in self.tasks:
-            try:
-                b = run_state(run_dir)["best_fitness"]
-            except Exception:  # noqa: BLE001
-                b = None
-            if b is not None:
-                best.append(b)
+        done, best = self._read()
         elapsed = time.perf_counter() - self.start
-        rate = (done - self.initial) * population / elapsed if elapsed > 0 else 0.0
+        rate = (done - self.initial) * self.population / elapsed if elapsed > 0 else 0.0
         self.bar.n = done
         self.bar.set_postfix_str(f"runs {runs_done}/{len(self.tasks)}, best {max(best) if best else float('nan'):.1f}, "
                                  f"{rate:.0f} evals/s")
         self.bar.refresh()
 
     def close(self, runs_done):
-        self.update(runs_done, 0)
+        self.update(runs_done)
         if self.bar is not None:
             self.bar.close()
 
@@ -91,6 +86,8 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
     tasks = [(c, str(d)) for c, d in tasks]
     if int(workers) < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    if executor not in ("local", "ray"):
+        raise ValueError(f"unknown executor {executor!r}; use 'local' or 'ray'")
     pending, failures = [], []
     for config, run_dir in tasks:
         if run_state(run_dir)["done"]:
@@ -100,8 +97,7 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
                 failures.append((run_dir, exc))
         else:
             pending.append((config, run_dir))
-    progress = _Progress(tasks, quiet)
-    population = _population(tasks[0][0]) if tasks else 0
+    progress = _Progress(tasks, quiet, _population(tasks[0][0]) if tasks else 0)
     done = len(tasks) - len(pending) - len(failures)
     try:
         if executor == "local" and workers == 1:
@@ -111,9 +107,12 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
                 def tick(*_):
                     if time.perf_counter() - last[0] > POLL_S:
                         last[0] = time.perf_counter()
-                        progress.update(done, population)
-                run_evolution(config, run_dir, on_generation=tick)
-                done += 1
+                        progress.update(done)
+                try:
+                    run_evolution(config, run_dir, on_generation=tick)
+                    done += 1
+                except RunFolderError as exc:
+                    failures.append((run_dir, exc))
         elif executor == "local":
             with ProcessPoolExecutor(max_workers=int(workers), mp_context=get_context("spawn")) as pool:
                 futures = {pool.submit(_run_task, c.to_dict(), d): d for c, d in pending}
@@ -126,13 +125,11 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
                             failures.append((futures[f], f.exception()))
                         else:
                             done += 1
-                    progress.update(done, population)
-        elif executor == "ray":
-            finished, failed = _run_ray(pending, workers, address, lambda n: progress.update(done + n, population))
+                    progress.update(done)
+        else:
+            finished, failed = _run_ray(pending, workers, address, lambda n: progress.update(done + n))
             done += finished
             failures += failed
-        else:
-            raise ValueError(f"unknown executor {executor!r}; use 'local' or 'ray'")
     finally:
         progress.close(done)
     if failures:
