@@ -86,6 +86,13 @@ def condition_tasks(out, schedule, generations, seeds, population, optimizer="mu
             kwargs["popsize"] = int(text)
         else:
             raise ValueError(f"population must be N >= 2 or PARENTS+CHILDREN such as 5+15, got {text!r}")
+    elif optimizer == "afpo":
+        text = str(population)
+        if text == "5+15":       # the default of the paper's ES: AFPO's own default is 30
+            text = "30"
+        if not text.isdigit() or int(text) < 1:
+            raise ValueError(f"AFPO takes --population N (survivors, Kriegman: 30), got {text!r}")
+        kwargs["population"] = int(text)
     name = condition or out.name
     env_kwargs = {} if episode_time is None else {"episode_time": float(episode_time)}
     reevaluation = 0
@@ -268,7 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
     evolve.add_argument("--generations", type=_positive_int)
     evolve.add_argument("--seeds", help="e.g. 1-100 or 1,4,9 (paired across conditions)")
     evolve.add_argument("--population", default="5+15", help="PARENTS+CHILDREN (default 5+15)")
-    evolve.add_argument("--optimizer", default="mu-lambda", help="mu-lambda, cma, or module:Class")
+    evolve.add_argument("--optimizer", default="mu-lambda", help="mu-lambda, cma, afpo, or module:Class")
     evolve.add_argument("--out", help="condition folder (a run folder seed_0001, seed_0002, ... per seed)")
     evolve.add_argument("--checkpoint-every", type=_positive_int, default=50)
     evolve.add_argument("--episode-time", type=float, help="episode length in s (default 60, as the paper)")

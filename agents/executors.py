@@ -70,7 +70,10 @@ class _Progress:
 
 
 def _population(config: RunConfig) -> int:
+    """Evaluations per generation, for the progress bar's rate."""
     kw = config.optimizer_kwargs
+    if config.optimizer == "afpo":
+        return 2 * int(kw.get("population", 30)) + 1        # survivors, their clones, a newcomer
     return int(kw.get("mu", 0) + kw.get("lam", 0)) or int(kw.get("popsize") or kw.get("population") or 20)
 
 

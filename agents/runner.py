@@ -38,9 +38,10 @@ PROGRESS_EVERY_S = 1.0
 
 def optimizer_registry() -> dict:
     """Built-in optimisers by name."""
+    from agents.afpo import AFPO
     from agents.mu_lambda import MuLambdaES
 
-    registry = {"mu-lambda": MuLambdaES}
+    registry = {"mu-lambda": MuLambdaES, "afpo": AFPO}
     try:
         from agents.cma_es import CMAES
         registry["cma"] = CMAES
