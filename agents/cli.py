@@ -6,6 +6,7 @@
     devoevo status runs/muscle0.5
     devoevo plot runs/adult runs/muscle0.5 --out fitness.png
     devoevo report runs/adult runs/muscle0.5 --out report/
+    devoevo replay runs/muscle0.5/seed_0001 --video best.mp4
     devoevo rl train --algo ppo --timesteps 1e6 --schedule muscle:0.5@20 --out runs/ppo
 """
 
@@ -222,6 +223,43 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_replay(args) -> int:
+    """Film a run's best member of a generation (default: its last generation)."""
+    import numpy as np
+
+    from agents.records import CONFIG, load_records, read_json
+    from devoevo_gym import Morphology
+    from devoevo_gym.rendering import record_gait
+
+    run = Path(args.run_dir)
+    if not (run / CONFIG).exists():
+        raise ValueError(f"{run} is not a run folder (no {CONFIG}); give one such as runs/adult/seed_0001")
+    config = RunConfig.from_dict(read_json(run / CONFIG, "config")["run"])
+    frame = load_records(run)
+    generation = frame.generation.max() if args.generation is None else args.generation
+    rows = frame[frame.generation == generation]
+    if rows.empty:
+        raise ValueError(f"{run} has no records of generation {generation}")
+    best = rows.loc[rows.fitness.idxmax()]
+    morphology = Morphology(best["size"], best["stiffness"], best["mass"], best["gravity"])
+    info = record_gait(np.asarray(best.genotype, dtype=np.float32), args.video, morphology=morphology,
+                       seed=args.seed, **config.env_kwargs)
+    print(f"generation {generation}, member {best.member}: recorded fitness {best.fitness:.2f} m, "
+          f"this replay {info['distance']:.2f} m (new motor noise), revolutions {info['revolutions']:+.2f}\n"
+          f"video: {args.video}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    try:
+        from benchmarks import engine
+    except ImportError:
+        raise ValueError("the benchmarks live in the source tree: run this from a checkout of the repository") from None
+
+    engine.main(["--no-peers"] if args.no_peers else [])
+    return 0
+
+
 def _rl():
     try:
         from agents.rl import sb3
@@ -299,6 +337,17 @@ def build_parser() -> argparse.ArgumentParser:
                                              "the first condition is the reference of the paired tests")
     rep.add_argument("--out", default="report")
     rep.set_defaults(func=cmd_report)
+
+    replay = sub.add_parser("replay", help="film the best member of a run's generation")
+    replay.add_argument("run_dir", help="a run folder (seed_0001, ...)")
+    replay.add_argument("--generation", type=_positive_int, help="default: the last")
+    replay.add_argument("--video", default="replay.mp4", help=".mp4 or .gif")
+    replay.add_argument("--seed", type=int, default=0, help="motor-noise seed of the replay")
+    replay.set_defaults(func=cmd_replay)
+
+    bench = sub.add_parser("bench", help="engine speed against pymunk and Box2D (python -m benchmarks.engine)")
+    bench.add_argument("--no-peers", action="store_true")
+    bench.set_defaults(func=cmd_bench)
 
     rl = sub.add_parser("rl", help="reinforcement learning with Stable-Baselines3")
     rl_sub = rl.add_subparsers(dest="rl_command", required=True, parser_class=_Parser)

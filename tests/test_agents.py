@@ -265,3 +265,11 @@ def test_one_failing_run_does_not_stop_the_others(tmp_path):
     with pytest.raises(records.RunFolderError, match="1 of 2 runs failed.*seed_0002.*different config"):
         run_many(tasks, workers=2, quiet=True)
     assert json.loads((tasks[0][1] / records.CHECKPOINT).read_text())["generation"] == 4
+
+
+def test_replay_films_the_best_member(tmp_path, capsys):
+    run = run_evolution(fast_config(generations=2, schedule="muscle:0.5@2"), tmp_path / "r")
+    assert cli_main(["replay", str(run), "--generation", "1", "--video", str(tmp_path / "best.gif")]) == 0
+    assert (tmp_path / "best.gif").stat().st_size > 10_000
+    assert "generation 1" in capsys.readouterr().out
+    assert cli_main(["replay", str(tmp_path), "--video", str(tmp_path / "x.gif")]) == 2
