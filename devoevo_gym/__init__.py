@@ -23,6 +23,7 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 _ENVS = {
     "DevoEvo/StarfishGait-v0": ("StarfishGaitEnv", "StarfishGaitVectorEnv"),
     "DevoEvo/Starfish-v0": ("StarfishEnv", "StarfishVectorEnv"),
+    "DevoEvo/VoxelGait-v0": ("VoxelGaitEnv", "VoxelGaitVectorEnv"),
 }
 
 for _id, (_single, _vector) in _ENVS.items():

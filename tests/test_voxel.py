@@ -10,6 +10,7 @@ from devoevo_gym.robots import voxel
 
 def settle(body, seconds=3.0):
     world = World([body], gravity=voxel.GRAVITY, noise_std=0.0, noise_keys=[0], dt=voxel.DT, restitution=0.0)
+    world.set_offsets(np.ones((body.n_channels, 1)))          # every voxel at its nominal scale
     world.run(round(seconds / voxel.DT))
     return world
 
@@ -47,3 +48,104 @@ def test_bad_sizes():
         voxel.build_body(sizes=np.zeros(48))
     with pytest.raises(ValueError, match="sizes"):
         voxel.build_body(sizes=np.ones(47))
+
+
+# --- actuation and the gait environment -------------------------------------------------
+
+import gymnasium as gym  # noqa: E402
+from gymnasium.utils.env_checker import check_env  # noqa: E402
+
+import devoevo_gym  # noqa: E402,F401
+from devoevo_gym.envs.voxel import SETTLE_STEPS, make_world, run_voxel_gaits  # noqa: E402
+
+
+def genotype(size_gene=0.5, phase_gene=0.5, encoding="evo"):
+    n_sizes = 24
+    g = np.full(voxel.n_genes(encoding), phase_gene)
+    g[:n_sizes] = size_gene
+    if encoding == "evo-devo":
+        g[n_sizes:2 * n_sizes] = size_gene
+    return g
+
+
+def voxel_scales(world):
+    """Each voxel's current scale, read back from an axial spring's rest length."""
+    pairs, lengths, _ = voxel.lattice_springs()
+    return world.rest[(lengths == 1)[: len(pairs)], 0] / voxel.VOXEL
+
+
+def test_phase_zero_voxels_pulse_as_0_14_sin_2pi_4t():
+    genes = voxel.decode(genotype(0.5, 0.5))                  # size factor 1, phase 0
+    world = make_world([Morphology()], genes["size_start"])
+    seen = []
+    run_voxel_gaits(world, genes, on_chunk=lambda w: seen.append((w.step, voxel_scales(w).mean())))
+    for step, scale in seen[1:40]:
+        t = (step - 1 - SETTLE_STEPS) * voxel.DT            # the rest length of the chunk's last step
+        assert scale == pytest.approx(1 + 0.14 * np.sin(2 * np.pi * 4 * t), abs=1e-9)
+
+
+def test_small_voxels_pulse_less_and_scales_are_capped():
+    offset, amplitude, _ = voxel.gait_channels(np.array([[0.5, 1.0, 1.75]]), np.zeros((1, 3)))
+    assert amplitude[:, 0].tolist() == pytest.approx([0.14 * 0.25, 0.14, 0.14 * 1.75])
+    genes = voxel.decode(genotype(1.0, 0.5))                  # size factor 1.75: 1.75 * 1.14 > cap
+    world = make_world([Morphology()], genes["size_start"])
+    peak = []
+    run_voxel_gaits(world, genes, on_chunk=lambda w: peak.append(voxel_scales(w).max()))
+    assert max(peak) == pytest.approx(1.75)
+
+
+def test_size_genes_are_mirror_symmetric():
+    g = np.random.default_rng(0).random(72)
+    sizes = voxel.decode(g)["size_start"][0].reshape(4, 4, 3)
+    assert np.array_equal(sizes, sizes[::-1])
+    assert not np.array_equal(sizes[0], sizes[1])
+
+
+def test_evo_devo_interpolates_size_and_phase():
+    g = genotype(0.5, 0.5, "evo-devo")
+    g[24:48] = 1.0                                            # end size 1.75
+    g[-48:] = 0.75                                            # end phase 0.5 cycles
+    genes = voxel.decode(g, "evo-devo")
+    world = make_world([Morphology()], genes["size_start"])
+    offsets = {}
+    run_voxel_gaits(world, genes, on_chunk=lambda w: offsets.setdefault(w.step, (w.ch_offset[0, 0],
+                                                                                   w.ch_sin[0, 0])))
+    start, end = SETTLE_STEPS, round(10.5 / voxel.DT)
+    mid = start + (end - start) // 2
+    assert offsets[start][0] == 1.0                          # 0.5 s: the start size
+    assert offsets[mid + 20][0] == pytest.approx(1.375, abs=1e-3)   # 5.5 s: halfway
+    assert offsets[end][0] == pytest.approx(1.75, abs=2e-3)         # 10.5 s: the end size
+    assert offsets[mid + 20][1] == pytest.approx(np.sin(2 * np.pi * 0.25), abs=1e-2)
+
+
+def test_a_lighter_robot_accelerates_more():
+    genes = voxel.decode(np.random.default_rng(3).random(72))
+    speed = {}
+    for mass in (0.25, 1.0):
+        world = make_world([Morphology(mass=mass)], genes["size_start"])
+        kinetic = []
+        run_voxel_gaits(world, genes, on_chunk=lambda w: kinetic.append(np.abs(w.vel[:, :, 0]).mean()))
+        speed[mass] = np.mean(kinetic[1:20])                 # the first 0.2 s of actuation
+    assert speed[0.25] > 1.5 * speed[1.0]
+
+
+@pytest.mark.parametrize("encoding", ["evo", "evo-devo"])
+def test_voxel_env_checker_and_batch_identity(encoding):
+    env = gym.make("DevoEvo/VoxelGait-v0", encoding=encoding)
+    check_env(env.unwrapped, skip_render_check=True)
+    genotypes = np.random.default_rng(1).random((3, voxel.n_genes(encoding))).astype(np.float32)
+    vec = gym.make_vec("DevoEvo/VoxelGait-v0", num_envs=3, encoding=encoding)
+    vec.reset(seed=0)
+    rewards = vec.step(genotypes)[1]
+    env.reset(seed=2)
+    assert env.step(genotypes[2])[1] == rewards[2]
+
+
+def test_bad_voxel_genotypes():
+    env = gym.make("DevoEvo/VoxelGait-v0")
+    env.reset(seed=0)
+    for bad, message in ((np.zeros(71), "shape"), (np.full(72, np.nan), "NaN"), (np.full(72, 1.2), r"\[0, 1\]")):
+        with pytest.raises(ValueError, match=message):
+            env.step(bad)
+    with pytest.raises(ValueError, match="encoding"):
+        gym.make("DevoEvo/VoxelGait-v0", encoding="devo")

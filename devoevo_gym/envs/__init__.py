@@ -2,5 +2,7 @@
 
 from devoevo_gym.envs.starfish import (StarfishEnv, StarfishGaitEnv, StarfishGaitVectorEnv,
                                        StarfishVectorEnv)
+from devoevo_gym.envs.voxel import VoxelGaitEnv, VoxelGaitVectorEnv
 
-__all__ = ["StarfishGaitEnv", "StarfishGaitVectorEnv", "StarfishEnv", "StarfishVectorEnv"]
+__all__ = ["StarfishGaitEnv", "StarfishGaitVectorEnv", "StarfishEnv", "StarfishVectorEnv",
+           "VoxelGaitEnv", "VoxelGaitVectorEnv"]

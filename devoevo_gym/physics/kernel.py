@@ -24,9 +24,12 @@ gamma              (S, B)        softness 1/(dt*(c + dt*k))
 soft_mass          (S, B)        1/(W + gamma), W = 1/m_a + 1/m_b
 impulse            (S, B)        accumulated impulse, warm-starts the next step
 act_spring         (M,)          index of each actuated spring (muscle)
-act_channel        (M,)          channel that drives it
-act_rest0, act_gain(M, B)        rest = rest0 + gain * channel value
-ch_offset, ch_amp  (C, B)        channel = offset + amp*sin(omega*t + phase)
+act_channel        (M, K)        the K channels that drive it
+act_rest0          (M, B)        rest = rest0 + sum_k gain[k] * channel[k]
+act_gain           (M, K, B)
+ch_offset, ch_amp  (C, B)        channel = offset + amp*sin(omega*t + phase),
+                                 the sine only from actuation_step on, plus
+                                 noise, clamped to [ch_lo, ch_hi]
 ch_cos, ch_sin     (C, B)        cos(phase), sin(phase)
 noise_std, gravity (B,)          motor-noise standard deviation; gravity (m/s^2)
 noise_key          (B,)          uint64 key of each robot's motor-noise stream
@@ -109,7 +112,7 @@ def _unit_normal(key, counter):
 def simulate(pos, vel, inv_mass, mass, radius, mu,
              spring_a, spring_b, rest, bias_coef, gamma, soft_mass, impulse,
              act_spring, act_channel, act_rest0, act_gain,
-             ch_offset, ch_amp, ch_cos, ch_sin, noise_std, noise_key,
+             ch_offset, ch_amp, ch_cos, ch_sin, ch_lo, ch_hi, noise_std, noise_key,
              gravity, dt, restitution, iterations, omega,
              step0, n_steps, actuation_step,
              track_nodes, track_angle, track_heading):
@@ -118,7 +121,7 @@ def simulate(pos, vel, inv_mass, mass, radius, mu,
     :param step0: global index of the first step (time = step * dt); drives the
         gait clock and the noise counter, so a run split into several calls is
         identical to one call.
-    :param actuation_step: channels are zero before this step (settling).
+    :param actuation_step: the channels' sines start at this step (settling before).
     :param track_nodes: particles whose mean is the tracked body centre; the
         heading is (track_nodes[0] - centre) in the (axis 0, up) plane.
     :param track_angle: (B,) unwrapped body angle, updated every step.
@@ -129,7 +132,7 @@ def simulate(pos, vel, inv_mass, mass, radius, mu,
     N, B = pos[0].shape
     inv_dt = 1.0 / dt
     S = spring_a.shape[0]
-    M = act_spring.shape[0]
+    M, K = act_channel.shape
     C = ch_offset.shape[0]
     T = track_nodes.shape[0]
 
@@ -151,14 +154,18 @@ def simulate(pos, vel, inv_mass, mass, radius, mu,
         for c in range(C):
             counter = base + np.uint64(c)
             for b in range(B):
-                channel[c, b] = (ch_offset[c, b] * active
-                                 + ch_amp[c, b] * (s_t * ch_cos[c, b] + c_t * ch_sin[c, b])
-                                 + noise_std[b] * _unit_normal(noise_key[b], counter))
+                value = (ch_offset[c, b]
+                         + ch_amp[c, b] * (s_t * ch_cos[c, b] + c_t * ch_sin[c, b])
+                         + noise_std[b] * _unit_normal(noise_key[b], counter))
+                channel[c, b] = min(max(value, ch_lo), ch_hi)
         for m in range(M):
             s = act_spring[m]
-            c = act_channel[m]
             for b in range(B):
-                rest[s, b] = act_rest0[m, b] + act_gain[m, b] * channel[c, b]
+                rest[s, b] = act_rest0[m, b]
+            for k in range(K):
+                c = act_channel[m, k]
+                for b in range(B):
+                    rest[s, b] += act_gain[m, k, b] * channel[c, b]
 
         # --- external forces ------------------------------------------------
         vup = vel[up]

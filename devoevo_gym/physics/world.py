@@ -30,8 +30,10 @@ class Body:
     :param rest: (S,) rest lengths.
     :param stiffness: (S,) stiffness (N/m).
     :param muscle_springs: (M,) indices (into springs) of actuated springs.
-    :param muscle_channels: (M,) motor channel of each muscle.
-    :param muscle_rest0, muscle_gain: (M,) rest length = rest0 + gain * channel.
+    :param muscle_channels: (M,) motor channel of each muscle, or (M, K) for
+        springs driven by K channels (a voxel pair: both voxels' scales).
+    :param muscle_rest0: (M,) and ``muscle_gain`` (M,) or (M, K): rest length
+        = rest0 + sum of gain * channel.
     :param n_channels: number of motor channels.
     :param track_nodes: particles whose mean is the body centre; the first also
         defines the heading used for the body angle.
@@ -101,7 +103,8 @@ class World:
     """
 
     def __init__(self, bodies, gravity, noise_std, noise_keys, *, dt=0.005,
-                 restitution=0.2, iterations=5, omega=1.0, actuation_step=0):
+                 restitution=0.2, iterations=5, omega=1.0, actuation_step=0,
+                 channel_bounds=(-np.inf, np.inf)):
         bodies = list(bodies)
         if not bodies:
             raise ValueError("a World needs at least one body")
@@ -144,9 +147,11 @@ class World:
             stiffness, first.damping_ratio, self.inv_mass[self.spring_a], self.inv_mass[self.spring_b], self.dt))
         self.impulse = np.zeros_like(self.rest)
         self.act_spring = np.ascontiguousarray(first.muscle_springs, dtype=np.int64)
-        self.act_channel = np.ascontiguousarray(first.muscle_channels, dtype=np.int64)
+        self.act_channel = np.ascontiguousarray(
+            np.asarray(first.muscle_channels, dtype=np.int64).reshape(len(self.act_spring), -1))
         self.act_rest0 = stack(lambda b: b.muscle_rest0)
-        self.act_gain = stack(lambda b: b.muscle_gain)
+        self.act_gain = stack(lambda b: np.asarray(b.muscle_gain, dtype=float).reshape(self.act_channel.shape))
+        self.channel_bounds = (float(channel_bounds[0]), float(channel_bounds[1]))
         shape = (first.n_channels, width)
         self.ch_offset = np.zeros(shape)
         self.ch_amp = np.zeros(shape)
@@ -207,9 +212,9 @@ class World:
         n = self.n_bodies
         self.rest[:, :n] = rest
         self.act_rest0[:, :n] = muscle_rest0
-        self.act_gain[:, :n] = muscle_gain
+        self.act_gain[..., :n] = np.asarray(muscle_gain).reshape(self.act_gain.shape[:-1] + (n,))
         for a in (self.rest, self.act_rest0, self.act_gain):
-            a[:, n:] = a[:, :1]
+            a[..., n:] = a[..., :1]
 
     def _repad(self):
         n = self.n_bodies
@@ -226,7 +231,7 @@ class World:
                  self.spring_a, self.spring_b, self.rest, self.bias_coef, self.gamma,
                  self.soft_mass, self.impulse,
                  self.act_spring, self.act_channel, self.act_rest0, self.act_gain,
-                 self.ch_offset, self.ch_amp, self.ch_cos, self.ch_sin,
+                 self.ch_offset, self.ch_amp, self.ch_cos, self.ch_sin, *self.channel_bounds,
                  self.noise_std, self.noise_key, self.gravity,
                  self.dt, self.restitution, self.iterations, self.omega,
                  self.step, n_steps, self.actuation_step,

@@ -12,8 +12,18 @@ with rest lengths following the mean size of the two voxels.  This is a
 deliberate approximation (tested for shape stability and for the linear,
 mass-proportional sag of a soft solid), not Voxelyze.
 
-So far this module builds the passive lattice.  The environments (actuation,
-genotype encodings, evo-devo) are still to come.
+Actuation (Kriegman et al.): every voxel's scale is its size factor times
+``1 + a sin(2 pi (4 t + phase))`` with a = 0.14, attenuated for voxels below
+nominal size (a times the size factor), and capped to [0.25, 1.75].  Each
+voxel is one motor channel; every spring is actuated by its two voxels'
+channels (rest = L0 * side * (scale_i + scale_j) / 2).  The contact radius
+follows the size factor, not the actuation.
+
+Genes are normalised to [0, 1] (v = 2 g - 1 in [-1, 1]): a size factor is
+max(0.25, 1 + 0.75 v), mirror-symmetric across the x mid-plane (one gene per
+voxel pair); a phase is v (in cycles), one per voxel.  ``"evo"``: sizes then
+phases (24 + 48 genes).  ``"evo-devo"``: start sizes, end sizes, start phases,
+end phases (24 + 24 + 48 + 48), interpolated from 0.5 s to 10.5 s.
 """
 
 from __future__ import annotations
@@ -36,6 +46,13 @@ LATTICE = (4, 4, 3)          # voxels along x (forward), y, z (up)
 # A 1 g voxel on 5e4 N/m springs needs 0.5 ms steps to come to rest with 5
 # iterations (at 1 ms the lattice keeps jittering at ~5 mm/s): tested.
 DT = 0.0005
+SETTLE_TIME = 0.5
+EPISODE_TIME = 10.5
+ACTUATION = 0.14
+FREQUENCY = 4.0
+SCALE_BOUNDS = (0.25, 1.75)
+BODY_LENGTH = LATTICE[0] * VOXEL     # fitness unit: body lengths
+ENCODINGS = ("evo", "evo-devo")
 
 
 def lattice_springs(shape=LATTICE):
@@ -66,8 +83,62 @@ def lattice_springs(shape=LATTICE):
     return np.array(pairs), np.array(lengths), np.array(stiffness)
 
 
+def mirror_index(shape=LATTICE) -> np.ndarray:
+    """(n_voxels,) the size gene of each voxel: voxels (i, j, k) and (nx-1-i, j, k) share one."""
+    nx, ny, nz = shape
+    return np.array([min(i, nx - 1 - i) * ny * nz + j * nz + k
+                     for i, j, k in itertools.product(range(nx), range(ny), range(nz))])
+
+
+def n_genes(encoding: str, shape=LATTICE) -> int:
+    if encoding not in ENCODINGS:
+        raise ValueError(f"unknown encoding {encoding!r}; use one of {ENCODINGS}")
+    n = int(np.prod(shape))
+    sizes = (shape[0] + 1) // 2 * shape[1] * shape[2]
+    return (sizes + n) * (1 if encoding == "evo" else 2)
+
+
+def decode(genotypes, encoding: str = "evo", shape=LATTICE) -> dict:
+    """Normalised genotypes (n, genes) -> per-voxel start/end sizes and phases, each (n, n_voxels)."""
+    g = np.asarray(genotypes, dtype=np.float64)
+    if g.ndim == 1:
+        g = g[None]
+    genes = n_genes(encoding, shape)
+    if g.ndim != 2 or g.shape[1] != genes:
+        raise ValueError(f"a {encoding!r} voxel genotype has {genes} genes: expected shape (n, {genes}), "
+                         f"got {np.shape(genotypes)}")
+    if not np.isfinite(g).all():
+        raise ValueError("genotype contains NaN or inf")
+    if (g < 0).any() or (g > 1).any():
+        raise ValueError("normalised genes must lie in [0, 1]")
+    v = 2.0 * g - 1.0
+    n_sizes = (shape[0] + 1) // 2 * shape[1] * shape[2]
+    n = int(np.prod(shape))
+    mirror = mirror_index(shape)
+
+    def sizes(block):
+        return np.maximum(0.25, 1.0 + 0.75 * block)[:, mirror]
+
+    if encoding == "evo":
+        s, p = sizes(v[:, :n_sizes]), v[:, n_sizes:]
+        return {"size_start": s, "size_end": s, "phase_start": p, "phase_end": p}
+    s0, s1 = sizes(v[:, :n_sizes]), sizes(v[:, n_sizes:2 * n_sizes])
+    p0, p1 = v[:, 2 * n_sizes:2 * n_sizes + n], v[:, 2 * n_sizes + n:]
+    return {"size_start": s0, "size_end": s1, "phase_start": p0, "phase_end": p1}
+
+
+def gait_channels(sizes, phases):
+    """Per-voxel sizes and phases (n, n_voxels) -> channel offset, amplitude, phase (rad), each (n_voxels, n)."""
+    sizes, phases = np.asarray(sizes, float), np.asarray(phases, float)
+    amplitude = ACTUATION * sizes * np.minimum(1.0, sizes)      # attenuated below nominal size
+    return sizes.T, amplitude.T, (2 * np.pi * phases).T
+
+
 def build_body(morphology=None, sizes=None, shape=LATTICE) -> Body:
-    """The passive lattice, resting on the floor.
+    """The lattice resting on the floor, every spring actuated by its two voxels' scales.
+
+    Its channels must hold the voxels' scales (e.g. the sizes, as channel
+    offsets): a World built from it without them has rest lengths 0.
 
     :param sizes: (n_voxels,) size factor of each voxel (1 = nominal), in
         lattice order (x slowest, z fastest).
@@ -84,7 +155,8 @@ def build_body(morphology=None, sizes=None, shape=LATTICE) -> Body:
     rest = lengths * side * 0.5 * (sizes[pairs[:, 0]] + sizes[pairs[:, 1]])
     radius = 0.5 * side * sizes
     positions[:, 2] += radius.max() - positions[:, 2].min()          # bottom layer on the floor
+    half_length = 0.5 * lengths * side
     return Body(positions=positions, masses=np.full(n, VOXEL_MASS * m.mass), springs=pairs, rest=rest,
-                stiffness=stiffness, muscle_springs=np.zeros(0, np.int64),
-                muscle_channels=np.zeros(0, np.int64), muscle_rest0=np.zeros(0), muscle_gain=np.zeros(0),
-                n_channels=0, track_nodes=np.arange(n), friction=np.full(n, FRICTION), radius=radius)
+                stiffness=stiffness, muscle_springs=np.arange(len(pairs)), muscle_channels=pairs,
+                muscle_rest0=np.zeros(len(pairs)), muscle_gain=np.stack([half_length, half_length], axis=1),
+                n_channels=n, track_nodes=np.arange(n), friction=np.full(n, FRICTION), radius=radius)

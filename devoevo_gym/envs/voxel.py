@@ -1,0 +1,176 @@
+"""Gymnasium environment of the 3D voxel robot (Kriegman, Cheney & Bongard 2018): open-loop gaits."""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from devoevo_gym.envs.starfish import (MORPHOLOGY_SPACE, _check_action_array, _new_key, _StarfishEnvBase,
+                                       _StarfishVectorBase, diverged_lanes)
+from devoevo_gym.morphology import Morphology
+from devoevo_gym.physics import World
+from devoevo_gym.robots import voxel as vx
+
+SETTLE_STEPS = round(vx.SETTLE_TIME / vx.DT)
+EPISODE_STEPS = round(vx.EPISODE_TIME / vx.DT)
+GROWTH_STEPS = 20          # evo-devo: sizes and phases updated every 10 ms
+
+
+def make_world(morphologies, start_sizes) -> World:
+    """A World of voxel robots (no motor noise: Kriegman et al. have none)."""
+    morphologies = [Morphology.coerce(m) for m in morphologies]
+    bodies = [vx.build_body(m, s) for m, s in zip(morphologies, start_sizes)]
+    return World(bodies, gravity=[vx.GRAVITY * m.gravity for m in morphologies], noise_std=0.0,
+                 noise_keys=np.zeros(len(bodies), np.uint64), dt=vx.DT, restitution=0.0,
+                 omega=2 * np.pi * vx.FREQUENCY, actuation_step=SETTLE_STEPS, channel_bounds=vx.SCALE_BOUNDS)
+
+
+def _set_voxels(world: World, sizes, phases):
+    offset, amplitude, phase = vx.gait_channels(sizes, phases)
+    world.set_gait(amplitude, phase, offset)
+
+
+def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> dict:
+    """Simulate 10.5 s voxel episodes for every lane; distances in body lengths from 0.5 s.
+
+    :param genes: :func:`devoevo_gym.robots.voxel.decode` output, one row per lane.
+    :param on_chunk: called with the world after each chunk (evo-devo updates, tests).
+    """
+    n = world.n_bodies
+    evo_devo = not (np.array_equal(genes["size_start"], genes["size_end"])
+                    and np.array_equal(genes["phase_start"], genes["phase_end"]))
+    _set_voxels(world, genes["size_start"], genes["phase_start"])
+    world.run(SETTLE_STEPS)
+    x0 = world.centre()[0, :n].copy()
+    angle0 = world.track_angle[:n].copy()
+    if on_chunk is not None:
+        on_chunk(world)
+    while world.step < EPISODE_STEPS:
+        steps = GROWTH_STEPS if (evo_devo or on_chunk is not None) else EPISODE_STEPS - world.step
+        if evo_devo:
+            # linear from the start values at 0.5 s to the end values at 10.5 s
+            p = (world.step - SETTLE_STEPS) / (EPISODE_STEPS - SETTLE_STEPS)
+            _set_voxels(world, genes["size_start"] + p * (genes["size_end"] - genes["size_start"]),
+                        genes["phase_start"] + p * (genes["phase_end"] - genes["phase_start"]))
+        world.run(min(steps, EPISODE_STEPS - world.step))
+        if on_chunk is not None:
+            on_chunk(world)
+    finite = ~diverged_lanes(world)
+    distance = np.where(finite, (world.centre()[0, :n] - x0) / vx.BODY_LENGTH, 0.0)
+    revolutions = np.where(finite, (world.track_angle[:n] - angle0) / (2 * np.pi), 0.0)
+    return {"fitness": distance, "distance": distance, "revolutions": revolutions,
+            "rolled": np.abs(revolutions) >= 2.0, "finite": finite}
+
+
+class VoxelGaitEnv(_StarfishEnvBase):
+    """The voxel robot of Kriegman et al. 2018: one step evaluates a whole 10.5 s gait.
+
+    ## Description
+    A 4 x 4 x 3 lattice of 1 cm voxels (E = 5 MPa, 1 g each) on a floor with
+    friction 1 (0.5 sliding).  Every voxel pulses at 4 Hz with its own phase
+    (amplitude 0.14, less for voxels below nominal size); voxel sizes are
+    evolved too, mirror-symmetric across the x mid-plane.  The first 0.5 s
+    settle without actuation.  See :mod:`devoevo_gym.robots.voxel` for the
+    particle-spring approximation of Voxelyze.
+
+    ## Action Space
+    ``Box(0, 1, (genes,), float32)``, the normalised genotype:
+    ``encoding="evo"``: 24 size genes then 48 phase genes (72);
+    ``"evo-devo"``: start sizes, end sizes, start phases, end phases (144),
+    interpolated linearly from 0.5 s to 10.5 s.  Out-of-range, NaN or
+    misshaped genotypes raise ``ValueError``.
+
+    ## Observation Space
+    The morphology coefficients (size, stiffness, mass, gravity), as for the starfish.
+
+    ## Rewards
+    Displacement of the centre of mass along x from 0.5 s to 10.5 s, in body
+    lengths (4 cm).  0.0 if the simulation diverges.
+
+    ## Episode End
+    Every step terminates.  ``info``: ``distance``, ``revolutions`` (turns in
+    the x-z plane), ``rolled`` (>= 2 turns), ``finite``, ``diverged``.  The
+    paper separates shuffling (< 30 body lengths) from rolling (> 30) by distance.
+
+    ## Arguments
+    | kwarg      | default | meaning                                   |
+    |------------|---------|-------------------------------------------|
+    | encoding   | "evo"   | "evo" or "evo-devo"                       |
+    | morphology | adult   | coefficients; the paper's devo-evo develops ``mass`` |
+
+    ## Version History
+    * v0: initial version (no rendering yet).
+    """
+
+    metadata = {"render_modes": [], "render_fps": 20}
+
+    def __init__(self, encoding: str = "evo", morphology=None, render_mode=None):
+        self.genes = vx.n_genes(encoding)
+        self.encoding = encoding
+        self._init_common(morphology, False, render_mode)
+        self.observation_space = MORPHOLOGY_SPACE
+        self.action_space = spaces.Box(0.0, 1.0, (self.genes,), np.float32)
+        self._ready = False
+
+    def reset(self, *, seed=None, options=None):
+        self._start_episode(seed)
+        self._ready = True
+        return self.morphology.as_array(), {}
+
+    def step(self, action):
+        if not self._ready:
+            raise RuntimeError("call reset() before step()")
+        genes = vx.decode(_check_action_array(action, self.action_space.shape, "VoxelGait"), self.encoding)
+        world = make_world([self.morphology], genes["size_start"])
+        result = run_voxel_gaits(world, genes)
+        self._ready = False
+        info = {k: (bool(v[0]) if v.dtype == bool else float(v[0])) for k, v in result.items() if k != "fitness"}
+        info["diverged"] = not info["finite"]
+        return self.morphology.as_array(), float(result["fitness"][0]), True, False, info
+
+    def render(self):
+        return None
+
+
+class VoxelGaitVectorEnv(_StarfishVectorBase):
+    """N voxel gait episodes per ``step`` in one batched kernel call (same-step autoreset)."""
+
+    metadata = {"render_modes": [], "render_fps": 20, "autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, num_envs: int = 1, encoding: str = "evo", morphology=None, render_mode=None):
+        if render_mode is not None:
+            raise ValueError("VoxelGaitVectorEnv does not render")
+        super().__init__(num_envs, morphology, False)
+        self.encoding = encoding
+        self.render_mode = None
+        self.single_observation_space = MORPHOLOGY_SPACE
+        self.single_action_space = spaces.Box(0.0, 1.0, (vx.n_genes(encoding),), np.float32)
+        self.observation_space = batch_space(MORPHOLOGY_SPACE, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._ready = False
+
+    def reset(self, *, seed=None, options=None):
+        self._seed(seed)
+        self.morphologies = list(self._pending)
+        for r in self._rngs:          # the same draws as a single env's reset (no noise to seed)
+            _new_key(r)
+        self._ready = True
+        return self._observations(), {}
+
+    def step(self, actions):
+        if not self._ready:
+            raise RuntimeError("call reset() before step()")
+        genes = vx.decode(_check_action_array(actions, self.action_space.shape, "VoxelGait vector env"),
+                          self.encoding)
+        result = run_voxel_gaits(make_world(self.morphologies, genes["size_start"]), genes)
+        n = self.num_envs
+        infos = {k: result[k] for k in ("distance", "revolutions", "rolled", "finite")}
+        infos["diverged"] = ~result["finite"]
+        infos["final_obs"] = self._observations()
+        for k in list(infos):
+            infos["_" + k] = np.ones(n, dtype=bool)
+        self.morphologies = list(self._pending)
+        return (self._observations(), result["fitness"].astype(np.float64),
+                np.ones(n, dtype=bool), np.zeros(n, dtype=bool), infos)
