@@ -72,7 +72,8 @@ def run_dir_name(seed: int) -> str:
 
 
 def condition_tasks(out, schedule, generations, seeds, population, optimizer="mu-lambda",
-                    checkpoint_every=50, condition=None, optimizer_kwargs=None, episode_time=None):
+                    checkpoint_every=50, condition=None, optimizer_kwargs=None, episode_time=None,
+                    env_id="DevoEvo/StarfishGait-v0", encoding=None):
     """The (RunConfig, run_dir) of every seed of one condition."""
     out = Path(out)
     kwargs = dict(optimizer_kwargs or {})
@@ -96,6 +97,13 @@ def condition_tasks(out, schedule, generations, seeds, population, optimizer="mu
         kwargs["population"] = int(text)
     name = condition or out.name
     env_kwargs = {} if episode_time is None else {"episode_time": float(episode_time)}
+    if encoding is not None:
+        env_kwargs["encoding"] = encoding
+    if "Voxel" in env_id:
+        from devoevo_gym.robots import voxel
+
+        if optimizer == "afpo":       # per-voxel evolved mutation rates, as Kriegman et al.
+            kwargs["rate_groups"] = voxel.rate_groups(encoding or "evo")
     reevaluation = 0
     if str(schedule).startswith("evo-devo:"):
         # the paper's evo-devo: growth within episodes, none across generations,
@@ -110,7 +118,7 @@ def condition_tasks(out, schedule, generations, seeds, population, optimizer="mu
         schedule, reevaluation = "adult", min(EVO_DEVO_REEVALUATION, generations)
     return [(RunConfig(seed=s, generations=generations, schedule=schedule, optimizer=optimizer,
                        optimizer_kwargs=kwargs, checkpoint_every=checkpoint_every, condition=name,
-                       env_kwargs=env_kwargs, adult_reevaluation=reevaluation),
+                       env_id=env_id, env_kwargs=env_kwargs, adult_reevaluation=reevaluation),
              out / run_dir_name(s)) for s in seeds]
 
 
@@ -128,7 +136,7 @@ def load_experiment(path) -> dict:
     if not isinstance(spec.get("conditions"), dict) or not spec["conditions"]:
         raise ValueError(f"{path}: needs a [conditions] table of name = \"schedule\"")
     known = {"out", "generations", "seeds", "population", "optimizer", "checkpoint_every", "episode_time",
-             "conditions"}
+             "env", "encoding", "conditions"}
     unknown = set(spec) - known
     if unknown:
         raise ValueError(f"{path}: unknown settings {sorted(unknown)}; known: {sorted(known)}")
@@ -153,7 +161,9 @@ def cmd_evolve(args) -> int:
             tasks += condition_tasks(out / name, schedule, int(spec["generations"]), seeds,
                                      spec.get("population", "5+15"), spec.get("optimizer", "mu-lambda"),
                                      int(spec.get("checkpoint_every", 50)), name,
-                                     episode_time=spec.get("episode_time"))
+                                     episode_time=spec.get("episode_time"),
+                                     env_id=spec.get("env", "DevoEvo/StarfishGait-v0"),
+                                     encoding=spec.get("encoding"))
             dirs.append(out / name)
     else:
         missing = [flag for flag, v in (("--schedule", args.schedule), ("--generations", args.generations),
@@ -163,7 +173,7 @@ def cmd_evolve(args) -> int:
         out = Path(args.out)
         tasks = condition_tasks(out, args.schedule, args.generations, parse_seeds(args.seeds),
                                 args.population, args.optimizer, args.checkpoint_every,
-                                episode_time=args.episode_time)
+                                episode_time=args.episode_time, env_id=args.env, encoding=args.encoding)
         dirs = [out]
     run_many(tasks, executor=args.executor, workers=args.workers, address=args.address, quiet=args.quiet)
     figure = out / "_figures" / "fitness.png"     # "_": skipped by Parquet readers
@@ -317,6 +327,9 @@ def build_parser() -> argparse.ArgumentParser:
     evolve.add_argument("--out", help="condition folder (a run folder seed_0001, seed_0002, ... per seed)")
     evolve.add_argument("--checkpoint-every", type=_positive_int, default=50)
     evolve.add_argument("--episode-time", type=float, help="episode length in s (default 60, as the paper)")
+    evolve.add_argument("--env", default="DevoEvo/StarfishGait-v0", help="a gait env: DevoEvo/StarfishGait-v0 "
+                                                                          "or DevoEvo/VoxelGait-v0")
+    evolve.add_argument("--encoding", choices=["evo", "evo-devo"], help="voxel genotype encoding")
     evolve.add_argument("--workers", type=_positive_int, default=1, help="parallel runs")
     evolve.add_argument("--executor", choices=["local", "ray"], default="local")
     evolve.add_argument("--address", help="Ray cluster address (default: start a local one)")

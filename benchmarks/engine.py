@@ -4,7 +4,8 @@
     python -m benchmarks.engine --no-peers # our engine only
 
 Prints CPU ms per full 60 s starfish evaluation (12 000 steps) at batch sizes
-1, 20 and 64, evaluations per second per core, spring updates per second, the
+1, 20 and 64, evaluations per second per core, spring updates per second, a
+10.5 s voxel-robot evaluation at batch 30, the
 start-up time of a fresh process (numba's on-disk cache), and each peer at its
 converged setting and at one substep, as ratios against our batch-20 figure.
 """
@@ -41,6 +42,24 @@ def ours(batch: int, repeats: int = 1, seed: int = 0) -> dict:
     return {"s_per_eval": per_eval, "evals_per_s": 1 / per_eval, "spring_updates_per_s": updates}
 
 
+def voxel(batch: int = 30, repeats: int = 1, seed: int = 0) -> dict:
+    """CPU seconds per 10.5 s voxel-robot evaluation (21 000 steps of 0.5 ms, 48 voxels)."""
+    from devoevo_gym.envs.voxel import EPISODE_STEPS, make_world as voxel_world, run_voxel_gaits
+    from devoevo_gym.robots import voxel as vx
+
+    genes = vx.decode(np.random.default_rng(seed).random((batch, vx.n_genes("evo"))))
+    run_voxel_gaits(voxel_world([Morphology()] * batch, genes["size_start"]), genes)          # warm-up
+    best = float("inf")
+    for _ in range(repeats):
+        world = voxel_world([Morphology()] * batch, genes["size_start"])
+        start = time.process_time()
+        run_voxel_gaits(world, genes)
+        best = min(best, time.process_time() - start)
+    n_voxels = world.pos.shape[1]
+    return {"s_per_eval": best / batch, "voxel_steps_per_s": EPISODE_STEPS * n_voxels * batch / best,
+            "springs": len(world.spring_a)}
+
+
 def startup_seconds() -> float:
     """Wall time for a fresh process to import the package and finish one evaluation."""
     code = ("import numpy as np, gymnasium as gym, devoevo_gym\n"
@@ -67,6 +86,11 @@ def main(argv=None):
               f"{r['spring_updates_per_s']:13.3g} {r['s_per_eval'] / reference:10.2f}x")
     print(f"{'authors C++ engine (reported)':38s} {AUTHORS_ENGINE_S * 1e3:12.0f} {1 / AUTHORS_ENGINE_S:13.1f} "
           f"{'':13s} {AUTHORS_ENGINE_S / reference:10.1f}x")
+
+    v = voxel(30, 1)
+    print(f"{'voxel robot 4x4x3, batch 30':38s} {v['s_per_eval'] * 1e3:12.2f} {1 / v['s_per_eval']:13.1f} "
+          f"{'':13s} {v['s_per_eval'] / reference:10.2f}x   {v['voxel_steps_per_s']:.3g} voxel-steps/s "
+          f"({v['springs']} springs, 21 000 steps vs the starfish's 264 and 12 000)")
 
     if not args.no_peers:
         from benchmarks import peers

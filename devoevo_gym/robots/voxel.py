@@ -98,6 +98,16 @@ def n_genes(encoding: str, shape=LATTICE) -> int:
     return (sizes + n) * (1 if encoding == "evo" else 2)
 
 
+def rate_groups(encoding: str = "evo", shape=LATTICE) -> list[int]:
+    """The voxel each gene belongs to, for AFPO's per-voxel mutation rates (a
+    mirrored size gene counts for the voxel on the low-x side)."""
+    n = int(np.prod(shape))
+    n_sizes = (shape[0] + 1) // 2 * shape[1] * shape[2]
+    sizes, phases = list(range(n_sizes)), list(range(n))
+    blocks = [sizes, phases] if n_genes(encoding, shape) == n_sizes + n else [sizes, sizes, phases, phases]
+    return [g for block in blocks for g in block]
+
+
 def decode(genotypes, encoding: str = "evo", shape=LATTICE) -> dict:
     """Normalised genotypes (n, genes) -> per-voxel start/end sizes and phases, each (n, n_voxels)."""
     g = np.asarray(genotypes, dtype=np.float64)
