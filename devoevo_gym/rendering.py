@@ -66,6 +66,54 @@ def draw_springs_2d(positions, springs, colours, widths, centre, *, width=640, h
     return np.asarray(img, dtype=np.uint8)
 
 
+def draw_voxels(centres, sizes, scales, *, width=640, height=400, view_width=0.16, follow=None):
+    """Voxels as shaded cubes in a fixed isometric view over a floor grid.
+
+    :param centres: (N, 3) voxel centres (m), z up.
+    :param sizes: (N,) cube sides (m).
+    :param scales: (N,) actuation relative to the voxel's size (0: at rest),
+        coloured like muscles: red contracted, blue expanded.
+    :param follow: (3,) point the view is centred on (default: the centroid).
+    """
+    centres = np.asarray(centres, dtype=float)
+    follow = centres.mean(axis=0) if follow is None else np.asarray(follow, dtype=float)
+    ppm = width / view_width
+    cos30, sin30 = np.cos(np.pi / 6), 0.5
+
+    def to_px(p):
+        p = np.asarray(p, dtype=float) - [follow[0], follow[1], 0.0]
+        return (width / 2 + (p[..., 0] - p[..., 1]) * cos30 * ppm,
+                height * 0.65 + ((p[..., 0] + p[..., 1]) * sin30 - p[..., 2]) * ppm)
+
+    img = Image.new("RGB", (width, height), SKY)
+    draw = ImageDraw.Draw(img)
+    # floor grid every 1 cm around the robot, so that motion is visible
+    step = 0.01
+    span = np.arange(-0.2, 0.2 + step, step)
+    gx, gy = np.floor(follow[0] / step) * step, np.floor(follow[1] / step) * step
+    for d in span:
+        a = to_px(np.array([[gx + d, gy - 0.2, 0.0], [gx + d, gy + 0.2, 0.0]]))
+        b = to_px(np.array([[gx - 0.2, gy + d, 0.0], [gx + 0.2, gy + d, 0.0]]))
+        draw.line([a[0][0], a[1][0], a[0][1], a[1][1]], fill=GROUND, width=1)
+        draw.line([b[0][0], b[1][0], b[0][1], b[1][1]], fill=GROUND, width=1)
+    faces = {  # visible faces (+z, +x, +y) as corner offsets, and their shading
+        "top": ([(-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1)], 1.0),
+        "x": ([(1, -1, -1), (1, 1, -1), (1, 1, 1), (1, -1, 1)], 0.78),
+        "y": ([(-1, 1, -1), (1, 1, -1), (1, 1, 1), (-1, 1, 1)], 0.6),
+    }
+    finite = np.isfinite(centres).all(axis=1)
+    for i in np.argsort(centres.sum(axis=1)):        # far (small x + y + z) first
+        if not finite[i]:
+            continue
+        base = np.array(muscle_colour(-scales[i], 0.14))
+        half = 0.5 * sizes[i]
+        for corners, shade in faces.values():
+            px, py = to_px(centres[i] + half * np.array(corners))
+            colour = tuple(int(c) for c in base * shade)
+            draw.polygon(list(zip(px, py)), fill=colour, outline=(40, 40, 50))
+    return np.asarray(img, dtype=np.uint8)
+
+
 def save_video(frames, path, fps: int = 20):
     """Write frames (a sequence of (H, W, 3) uint8 arrays) to ``path``.
 

@@ -149,3 +149,15 @@ def test_bad_voxel_genotypes():
             env.step(bad)
     with pytest.raises(ValueError, match="encoding"):
         gym.make("DevoEvo/VoxelGait-v0", encoding="devo")
+
+
+def test_voxel_rendering_and_video(tmp_path):
+    from devoevo_gym.rendering import record_gait
+
+    env = gym.make("DevoEvo/VoxelGait-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (400, 640, 3) and frame.dtype == np.uint8
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 5          # cubes, shaded, over a grid
+    info = record_gait(np.random.default_rng(2).random(72), tmp_path / "voxel.gif", env_id="DevoEvo/VoxelGait-v0")
+    assert (tmp_path / "voxel.gif").stat().st_size > 10_000 and info["finite"]

@@ -7,6 +7,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from devoevo_gym import rendering
 from devoevo_gym.envs.starfish import (MORPHOLOGY_SPACE, _check_action_array, _new_key, _StarfishEnvBase,
                                        _StarfishVectorBase, diverged_lanes)
 from devoevo_gym.morphology import Morphology
@@ -16,6 +17,7 @@ from devoevo_gym.robots import voxel as vx
 SETTLE_STEPS = round(vx.SETTLE_TIME / vx.DT)
 EPISODE_STEPS = round(vx.EPISODE_TIME / vx.DT)
 GROWTH_STEPS = 20          # evo-devo: sizes and phases updated every 10 ms
+FRAME_STEPS = 100          # a rendered frame every 50 ms (20 fps)
 
 
 def make_world(morphologies, start_sizes) -> World:
@@ -30,6 +32,18 @@ def make_world(morphologies, start_sizes) -> World:
 def _set_voxels(world: World, sizes, phases):
     offset, amplitude, phase = vx.gait_channels(sizes, phases)
     world.set_gait(amplitude, phase, offset)
+
+
+def draw_voxel_robot(world: World, lane: int = 0, width: int = 640, height: int = 400) -> np.ndarray:
+    """An RGB frame of one lane: shaded cubes coloured by their actuation."""
+    centres = world.pos[:, :, lane].T
+    sizes = 2 * world.radius[:, lane]
+    offsets = world.ch_offset[:, lane]
+    phase_t = world.omega * max(world.step - 1 - world.actuation_step, 0) * world.dt
+    active = world.step > world.actuation_step
+    pulse = world.ch_amp[:, lane] * (np.sin(phase_t) * world.ch_cos[:, lane] + np.cos(phase_t) * world.ch_sin[:, lane])
+    scales = np.divide(pulse, offsets, out=np.zeros_like(pulse), where=active & (offsets > 0))
+    return rendering.draw_voxels(centres, sizes * (1 + scales), scales, width=width, height=height)
 
 
 def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> dict:
@@ -101,10 +115,10 @@ class VoxelGaitEnv(_StarfishEnvBase):
     | morphology | adult   | coefficients; the paper's devo-evo develops ``mass`` |
 
     ## Version History
-    * v0: initial version (no rendering yet).
+    * v0: initial version.
     """
 
-    metadata = {"render_modes": [], "render_fps": 20}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": round(1 / (FRAME_STEPS * vx.DT))}
 
     def __init__(self, encoding: str = "evo", morphology=None, render_mode=None):
         self.genes = vx.n_genes(encoding)
@@ -113,6 +127,7 @@ class VoxelGaitEnv(_StarfishEnvBase):
         self.observation_space = MORPHOLOGY_SPACE
         self.action_space = spaces.Box(0.0, 1.0, (self.genes,), np.float32)
         self._ready = False
+        self.episode_frames = []
 
     def reset(self, *, seed=None, options=None):
         self._start_episode(seed)
@@ -124,13 +139,31 @@ class VoxelGaitEnv(_StarfishEnvBase):
             raise RuntimeError("call reset() before step()")
         genes = vx.decode(_check_action_array(action, self.action_space.shape, "VoxelGait"), self.encoding)
         world = make_world([self.morphology], genes["size_start"])
-        result = run_voxel_gaits(world, genes)
+        on_chunk = None
+        if self.render_mode is not None:
+            self.episode_frames = []
+
+            def on_chunk(w):
+                if (w.step - SETTLE_STEPS) % FRAME_STEPS == 0:
+                    frame = draw_voxel_robot(w)
+                    self.episode_frames.append(frame)
+                    if self._viewer is not None:
+                        self._viewer.show(frame)
+
+        result = run_voxel_gaits(world, genes, on_chunk)
         self._ready = False
         info = {k: (bool(v[0]) if v.dtype == bool else float(v[0])) for k, v in result.items() if k != "fitness"}
         info["diverged"] = not info["finite"]
         return self.morphology.as_array(), float(result["fitness"][0]), True, False, info
 
     def render(self):
+        if self.render_mode == "rgb_array":
+            if self.episode_frames:
+                return self.episode_frames[-1]
+            n = int(np.prod(vx.LATTICE))
+            world = make_world([self.morphology], [np.ones(n)])
+            _set_voxels(world, np.ones((1, n)), np.zeros((1, n)))
+            return draw_voxel_robot(world)
         return None
 
 
