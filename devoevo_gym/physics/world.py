@@ -147,8 +147,8 @@ class World:
             stiffness, first.damping_ratio, self.inv_mass[self.spring_a], self.inv_mass[self.spring_b], self.dt))
         self.impulse = np.zeros_like(self.rest)
         self.act_spring = np.ascontiguousarray(first.muscle_springs, dtype=np.int64)
-        self.act_channel = np.ascontiguousarray(
-            np.asarray(first.muscle_channels, dtype=np.int64).reshape(len(self.act_spring), -1))
+        channels = np.asarray(first.muscle_channels, dtype=np.int64)
+        self.act_channel = np.ascontiguousarray(channels[:, None] if channels.ndim == 1 else channels)
         self.act_rest0 = stack(lambda b: b.muscle_rest0)
         self.act_gain = stack(lambda b: np.asarray(b.muscle_gain, dtype=float).reshape(self.act_channel.shape))
         self.channel_bounds = (float(channel_bounds[0]), float(channel_bounds[1]))
