@@ -182,8 +182,8 @@ class _HumanViewer:
             self.figure = None
 
 
-class _StarfishEnvBase(gym.Env):
-    """Morphology bookkeeping and the human viewer, shared by the two single envs."""
+class _RobotEnvBase(gym.Env):
+    """Morphology bookkeeping and the human viewer, shared by the single envs (starfish and voxel)."""
 
     def _init_common(self, morphology, motor_noise, render_mode):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -207,7 +207,7 @@ class _StarfishEnvBase(gym.Env):
             self._viewer.close()
 
 
-class StarfishGaitEnv(_StarfishEnvBase):
+class StarfishGaitEnv(_RobotEnvBase):
     """The paper's task: one step evaluates a whole 60 s open-loop gait.
 
     ## Description
@@ -320,8 +320,8 @@ class StarfishGaitEnv(_StarfishEnvBase):
         return None
 
 
-class _StarfishVectorBase(VectorEnv):
-    """Seeding and morphology bookkeeping shared by the two vector envs."""
+class _RobotVectorBase(VectorEnv):
+    """Seeding and morphology bookkeeping shared by the vector envs."""
 
     def __init__(self, num_envs: int, morphology=None, motor_noise: bool = True):
         if int(num_envs) < 1:
@@ -367,7 +367,7 @@ class _StarfishVectorBase(VectorEnv):
         return np.stack([m.as_array() for m in self.morphologies])
 
 
-class StarfishGaitVectorEnv(_StarfishVectorBase):
+class StarfishGaitVectorEnv(_RobotVectorBase):
     """N open-loop gait episodes per ``step``, simulated in one batched kernel call.
 
     Every step is a whole episode, so every sub-env terminates at every step
@@ -471,7 +471,7 @@ def _apply_commands(world: World, commands: np.ndarray) -> None:
     world.set_offsets(sf.muscle_channels(groups))
 
 
-class StarfishEnv(_StarfishEnvBase):
+class StarfishEnv(_RobotEnvBase):
     """Closed-loop control of the starfish, for reinforcement learning.
 
     ## Description
@@ -585,7 +585,7 @@ class StarfishEnv(_StarfishEnvBase):
         return frame
 
 
-class StarfishVectorEnv(_StarfishVectorBase):
+class StarfishVectorEnv(_RobotVectorBase):
     """N closed-loop starfish in one World: one kernel call per ``step``.
 
     Sub-env i of ``reset(seed=s)`` reproduces a single :class:`StarfishEnv`

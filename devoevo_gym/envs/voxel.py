@@ -8,8 +8,8 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from devoevo_gym import rendering
-from devoevo_gym.envs.starfish import (MORPHOLOGY_SPACE, _check_action_array, _new_key, _StarfishEnvBase,
-                                       _StarfishVectorBase, diverged_lanes)
+from devoevo_gym.envs.starfish import (MORPHOLOGY_SPACE, _check_action_array, _new_key, _RobotEnvBase,
+                                       _RobotVectorBase, diverged_lanes)
 from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import World
 from devoevo_gym.robots import voxel as vx
@@ -78,7 +78,7 @@ def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> dict:
             "rolled": np.abs(revolutions) >= 2.0, "finite": finite}
 
 
-class VoxelGaitEnv(_StarfishEnvBase):
+class VoxelGaitEnv(_RobotEnvBase):
     """The voxel robot of Kriegman et al. 2018: one step evaluates a whole 10.5 s gait.
 
     ## Description
@@ -167,7 +167,7 @@ class VoxelGaitEnv(_StarfishEnvBase):
         return None
 
 
-class VoxelGaitVectorEnv(_StarfishVectorBase):
+class VoxelGaitVectorEnv(_RobotVectorBase):
     """N voxel gait episodes per ``step`` in one batched kernel call (same-step autoreset)."""
 
     metadata = {"render_modes": [], "render_fps": 20, "autoreset_mode": AutoresetMode.SAME_STEP}
