@@ -202,6 +202,12 @@ class _RobotEnvBase(gym.Env):
         super().reset(seed=seed)
         self.morphology = self._pending
 
+    def _gait_result(self, result):
+        """The step tuple of a one-step gait episode from a run's result arrays (one lane)."""
+        info = {k: (bool(v[0]) if v.dtype == bool else float(v[0])) for k, v in result.items() if k != "fitness"}
+        info["diverged"] = not info["finite"]
+        return self.morphology.as_array(), float(result["fitness"][0]), True, False, info
+
     def close(self):
         if self._viewer is not None:
             self._viewer.close()
@@ -307,9 +313,7 @@ class StarfishGaitEnv(_RobotEnvBase):
 
         result = run_gaits(world, genotype, on_frame, self.steps, growth)
         self._key = None    # one step per episode
-        info = {k: (bool(v[0]) if v.dtype == bool else float(v[0])) for k, v in result.items() if k != "fitness"}
-        info["diverged"] = not info["finite"]
-        return self.morphology.as_array(), float(result["fitness"][0]), True, False, info
+        return self._gait_result(result)
 
     def render(self):
         if self.render_mode == "rgb_array":

@@ -152,9 +152,7 @@ class VoxelGaitEnv(_RobotEnvBase):
 
         result = run_voxel_gaits(world, genes, on_chunk)
         self._ready = False
-        info = {k: (bool(v[0]) if v.dtype == bool else float(v[0])) for k, v in result.items() if k != "fitness"}
-        info["diverged"] = not info["finite"]
-        return self.morphology.as_array(), float(result["fitness"][0]), True, False, info
+        return self._gait_result(result)
 
     def render(self):
         if self.render_mode == "rgb_array":
