@@ -202,8 +202,8 @@ def _lock(run_dir: Path):
 
 
 def _run_locked(config: RunConfig, run_dir: Path, on_generation) -> Path:
-    start_generation, optimizer, chunks = _prepare(config, run_dir)
     evaluator = Evaluator(config)
+    start_generation, optimizer, chunks = _prepare(config, run_dir, evaluator.dim)
     rows = records.empty_rows()
     first = start_generation
     eval_time, wall_start, last_progress = 0.0, time.perf_counter(), 0.0
@@ -297,7 +297,7 @@ def _config_document(config: RunConfig) -> dict:
     return {"run": config.to_dict(), "devoevo_gym_version": devoevo_gym.__version__}
 
 
-def _prepare(config: RunConfig, run_dir: Path):
+def _prepare(config: RunConfig, run_dir: Path, dim: int):
     """Check the folder, write or compare the config, load the checkpoint and drop stale records."""
     config_path = run_dir / records.CONFIG
     if config_path.exists():
@@ -313,8 +313,7 @@ def _prepare(config: RunConfig, run_dir: Path):
     else:
         records.write_json_atomic(config_path, _config_document(config))
 
-    evaluator_dim = Evaluator(config).dim
-    optimizer = config.make_optimizer(evaluator_dim)
+    optimizer = config.make_optimizer(dim)
     checkpoint_path = run_dir / records.CHECKPOINT
     chunks, start = [], 1
     if checkpoint_path.exists():

@@ -8,7 +8,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from devoevo_gym import rendering
-from devoevo_gym.envs.starfish import (MORPHOLOGY_SPACE, _check_action_array, _new_key, _RobotEnvBase,
+from devoevo_gym.envs.starfish import (DIVERGED_REWARD, MORPHOLOGY_SPACE, _check_action_array, _RobotEnvBase,
                                        _RobotVectorBase, diverged_lanes)
 from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import World
@@ -72,7 +72,7 @@ def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> dict:
         if on_chunk is not None:
             on_chunk(world)
     finite = ~diverged_lanes(world)
-    distance = np.where(finite, (world.centre()[0, :n] - x0) / vx.BODY_LENGTH, 0.0)
+    distance = np.where(finite, (world.centre()[0, :n] - x0) / vx.BODY_LENGTH, DIVERGED_REWARD)
     revolutions = np.where(finite, (world.track_angle[:n] - angle0) / (2 * np.pi), 0.0)
     return {"fitness": distance, "distance": distance, "revolutions": revolutions,
             "rolled": np.abs(revolutions) >= 2.0, "finite": finite}
@@ -185,8 +185,6 @@ class VoxelGaitVectorEnv(_RobotVectorBase):
     def reset(self, *, seed=None, options=None):
         self._seed(seed)
         self.morphologies = list(self._pending)
-        for r in self._rngs:          # the same draws as a single env's reset (no noise to seed)
-            _new_key(r)
         self._ready = True
         return self._observations(), {}
 
