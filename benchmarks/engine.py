@@ -43,7 +43,7 @@ def ours(batch: int, repeats: int = 1, seed: int = 0) -> dict:
 
 
 def voxel(batch: int = 30, repeats: int = 1, seed: int = 0) -> dict:
-    """CPU seconds per 10.5 s voxel-robot evaluation (21 000 steps of 0.5 ms, 48 voxels)."""
+    """CPU seconds per 10.5 s voxel-robot evaluation (5 250 steps of 2 ms, 48 voxels)."""
     from devoevo_gym.envs.voxel import EPISODE_STEPS, make_world as voxel_world, run_voxel_gaits
     from devoevo_gym.robots import voxel as vx
 
@@ -57,7 +57,7 @@ def voxel(batch: int = 30, repeats: int = 1, seed: int = 0) -> dict:
         best = min(best, time.process_time() - start)
     n_voxels = world.pos.shape[1]
     return {"s_per_eval": best / batch, "voxel_steps_per_s": EPISODE_STEPS * n_voxels * batch / best,
-            "springs": len(world.spring_a)}
+            "springs": len(world.spring_a), "steps": EPISODE_STEPS}
 
 
 def startup_seconds() -> float:
@@ -90,7 +90,7 @@ def main(argv=None):
     v = voxel(30, 1)
     print(f"{'voxel robot 4x4x3, batch 30':38s} {v['s_per_eval'] * 1e3:12.2f} {1 / v['s_per_eval']:13.1f} "
           f"{'':13s} {v['s_per_eval'] / reference:10.2f}x   {v['voxel_steps_per_s']:.3g} voxel-steps/s "
-          f"({v['springs']} springs, 21 000 steps vs the starfish's 264 and 12 000)")
+          f"({v['springs']} springs, {v['steps']} steps vs the starfish's {len(sf.SPRINGS)} and {sf.EPISODE_STEPS})")
 
     if not args.no_peers:
         from benchmarks import peers

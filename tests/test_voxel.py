@@ -56,7 +56,7 @@ import gymnasium as gym  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import devoevo_gym  # noqa: E402,F401
-from devoevo_gym.envs.voxel import SETTLE_STEPS, make_world, run_voxel_gaits  # noqa: E402
+from devoevo_gym.envs.voxel import GROWTH_STEPS, SETTLE_STEPS, make_world, run_voxel_gaits  # noqa: E402
 
 
 def genotype(size_gene=0.5, phase_gene=0.5, encoding="evo"):
@@ -113,20 +113,28 @@ def test_evo_devo_interpolates_size_and_phase():
     start, end = SETTLE_STEPS, round(10.5 / voxel.DT)
     mid = start + (end - start) // 2
     assert offsets[start][0] == 1.0                          # 0.5 s: the start size
-    assert offsets[mid + 20][0] == pytest.approx(1.375, abs=1e-3)   # 5.5 s: halfway
+    assert offsets[mid + GROWTH_STEPS][0] == pytest.approx(1.375, abs=1e-3)   # 5.5 s: halfway
     assert offsets[end][0] == pytest.approx(1.75, abs=2e-3)         # 10.5 s: the end size
-    assert offsets[mid + 20][1] == pytest.approx(np.sin(2 * np.pi * 0.25), abs=1e-2)
+    assert offsets[mid + GROWTH_STEPS][1] == pytest.approx(np.sin(2 * np.pi * 0.25), abs=1e-2)
 
 
-def test_a_lighter_robot_accelerates_more():
-    genes = voxel.decode(np.random.default_rng(3).random(72))
-    speed = {}
+def test_a_lighter_robot_follows_its_actuation_faster():
+    """A step in every voxel's scale, in free fall: the lattice reaches half its
+    new length after a time proportional to sqrt(mass) (the springs' natural
+    period), a quarter of the mass in half the time."""
+    dt = 0.00025                                             # fine steps: the physics, not the discretisation
+    half_time = {}
     for mass in (0.25, 1.0):
-        world = make_world([Morphology(mass=mass)], genes["size_start"])
-        kinetic = []
-        run_voxel_gaits(world, genes, on_chunk=lambda w: kinetic.append(np.abs(w.vel[:, :, 0]).mean()))
-        speed[mass] = np.mean(kinetic[1:20])                 # the first 0.2 s of actuation
-    assert speed[0.25] > 1.5 * speed[1.0]
+        world = World([voxel.build_body(Morphology(mass=mass))], gravity=0.0, noise_std=0.0, noise_keys=[0],
+                      dt=dt, restitution=0.0)
+        world.pos[2] += 0.05                                 # off the floor
+        world.set_offsets(np.full((48, 1), 1.1))             # every voxel 10 % larger: 3 cm -> 3.3 cm
+        steps = 0
+        while world.pos[0, :, 0].max() - world.pos[0, :, 0].min() < 0.0315:
+            world.run(1)
+            steps += 1
+        half_time[mass] = steps * dt
+    assert half_time[1.0] / half_time[0.25] == pytest.approx(2.0, rel=0.1)
 
 
 @pytest.mark.parametrize("encoding", ["evo", "evo-devo"])
@@ -161,3 +169,16 @@ def test_voxel_rendering_and_video(tmp_path):
     assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 5          # cubes, shaded, over a grid
     info = record_gait(np.random.default_rng(2).random(72), tmp_path / "voxel.gif", env_id="DevoEvo/VoxelGait-v0")
     assert (tmp_path / "voxel.gif").stat().st_size > 10_000 and info["finite"]
+
+
+def test_global_damping_slows_a_free_lattice_exponentially():
+    """Voxelyze's SlowDampingZ: a lattice coasting in zero gravity loses speed as
+    exp(-c t / m) with c = 2 * 0.01 * sqrt(m E s)."""
+    body = voxel.build_body()
+    world = World([body], gravity=0.0, noise_std=0.0, noise_keys=[0], dt=voxel.DT, restitution=0.0)
+    world.set_offsets(np.ones((48, 1)))
+    world.pos[2] += 0.05
+    world.vel[0] = 1.0
+    world.run(round(0.5 / voxel.DT))
+    rate = 2 * voxel.GLOBAL_DAMPING * np.sqrt(voxel.YOUNG * voxel.VOXEL / voxel.VOXEL_MASS)
+    assert world.vel[0, :, 0].mean() == pytest.approx(np.exp(-rate * 0.5), rel=1e-6)

@@ -16,8 +16,8 @@ from devoevo_gym.robots import voxel as vx
 
 SETTLE_STEPS = round(vx.SETTLE_TIME / vx.DT)
 EPISODE_STEPS = round(vx.EPISODE_TIME / vx.DT)
-GROWTH_STEPS = 20          # evo-devo: sizes and phases updated every 10 ms
-FRAME_STEPS = 100          # a rendered frame every 50 ms (20 fps)
+GROWTH_STEPS = round(0.01 / vx.DT)      # evo-devo: sizes and phases updated every 10 ms
+FRAME_STEPS = round(0.05 / vx.DT)       # a rendered frame every 50 ms (20 fps)
 
 
 def make_world(morphologies, start_sizes) -> World:
@@ -82,7 +82,7 @@ class VoxelGaitEnv(_RobotEnvBase):
     """The voxel robot of Kriegman et al. 2018: one step evaluates a whole 10.5 s gait.
 
     ## Description
-    A 4 x 4 x 3 lattice of 1 cm voxels (E = 5 MPa, 1 g each) on a floor with
+    A 4 x 4 x 3 lattice of 1 cm voxels (E = 5 MPa, 1 kg each, as evosoro's density 1e6 kg/m^3 makes them) on a floor with
     friction 1 (0.5 sliding).  Every voxel pulses at 4 Hz with its own phase
     (amplitude 0.14, less for voxels below nominal size); voxel sizes are
     evolved too, mirror-symmetric across the x mid-plane.  The first 0.5 s

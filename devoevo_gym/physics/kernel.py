@@ -109,7 +109,7 @@ def _unit_normal(key, counter):
 
 
 @njit(**_JIT)
-def simulate(pos, vel, inv_mass, mass, radius, mu,
+def simulate(pos, vel, inv_mass, mass, radius, mu, drag,
              spring_a, spring_b, rest, bias_coef, gamma, soft_mass, impulse,
              act_spring, act_channel, act_rest0, act_gain,
              ch_offset, ch_amp, ch_cos, ch_sin, ch_lo, ch_hi, noise_std, noise_key,
@@ -118,6 +118,8 @@ def simulate(pos, vel, inv_mass, mass, radius, mu,
              track_nodes, track_angle, track_heading):
     """Advance every robot of the batch by ``n_steps`` steps, in place.
 
+    :param drag: (N, B) factor every velocity is multiplied by each step
+        (exp(-dt c / m) for a viscous drag c to the ground frame; 1 = none).
     :param step0: global index of the first step (time = step * dt); drives the
         gait clock and the noise counter, so a run split into several calls is
         identical to one call.
@@ -135,6 +137,10 @@ def simulate(pos, vel, inv_mass, mass, radius, mu,
     M, K = act_channel.shape
     C = ch_offset.shape[0]
     T = track_nodes.shape[0]
+    has_drag = False
+    for n in range(N):
+        for b in range(B):
+            has_drag |= drag[n, b] != 1.0
 
     dirs = np.empty((D, S, B))
     bias = np.empty((S, B))
@@ -167,11 +173,17 @@ def simulate(pos, vel, inv_mass, mass, radius, mu,
                 for b in range(B):
                     rest[s, b] += act_gain[m, k, b] * channel[c, b]
 
-        # --- external forces ------------------------------------------------
+        # --- external forces: gravity, then drag towards the ground frame ---
         vup = vel[up]
         for n in range(N):
             for b in range(B):
                 vup[n, b] -= dt * gravity[b]
+        if has_drag:
+            for d in range(D):
+                vd = vel[d]
+                for n in range(N):
+                    for b in range(B):
+                        vd[n, b] *= drag[n, b]
 
         # --- floor contacts ------------------------------------------------
         # Speculative contacts: every particle may approach the floor by at

@@ -40,6 +40,8 @@ class Body:
     :param friction: (N,) static friction coefficients with the floor.
     :param radius: (N,) contact radii.
     :param damping_ratio: of every spring.
+    :param drag: (N,) viscous drag coefficient (N s/m) of each particle
+        against the ground frame (Voxelyze's global damping); 0 = none.
     """
 
     positions: np.ndarray
@@ -56,10 +58,13 @@ class Body:
     friction: np.ndarray
     radius: np.ndarray = field(default=None)
     damping_ratio: float = 1.0
+    drag: np.ndarray = field(default=None)
 
     def __post_init__(self):
         if self.radius is None:
             self.radius = np.zeros(len(self.masses))
+        if self.drag is None:
+            self.drag = np.zeros(len(self.masses))
 
     @property
     def dim(self) -> int:
@@ -139,6 +144,8 @@ class World:
         self.inv_mass = 1.0 / self.mass
         self.radius = stack(lambda b: b.radius)
         self.mu = stack(lambda b: b.friction)
+        # exact decay of v' = -(c / m) v over one step
+        self.drag = stack(lambda b: np.exp(-self.dt * np.asarray(b.drag, float) / b.masses))
         self.spring_a = np.ascontiguousarray(first.springs[:, 0], dtype=np.int64)
         self.spring_b = np.ascontiguousarray(first.springs[:, 1], dtype=np.int64)
         self.rest = stack(lambda b: b.rest)
@@ -167,7 +174,7 @@ class World:
         self.track_heading = np.ascontiguousarray(heading[[0, up]])
 
     # every array whose last axis is the batch: what a lane's state consists of
-    _LANE_ARRAYS = ("pos", "vel", "mass", "inv_mass", "radius", "mu", "rest", "gamma",
+    _LANE_ARRAYS = ("pos", "vel", "mass", "inv_mass", "radius", "mu", "drag", "rest", "gamma",
                     "soft_mass", "bias_coef", "impulse", "act_rest0", "act_gain",
                     "ch_offset", "ch_amp", "ch_cos", "ch_sin", "gravity", "noise_std",
                     "noise_key", "track_angle", "track_heading")
@@ -227,7 +234,7 @@ class World:
         if n_steps <= 0:
             return
         D = self.pos.shape[0]
-        simulate(tuple(self.pos[d] for d in range(D)), tuple(self.vel[d] for d in range(D)), self.inv_mass, self.mass, self.radius, self.mu,
+        simulate(tuple(self.pos[d] for d in range(D)), tuple(self.vel[d] for d in range(D)), self.inv_mass, self.mass, self.radius, self.mu, self.drag,
                  self.spring_a, self.spring_b, self.rest, self.bias_coef, self.gamma,
                  self.soft_mass, self.impulse,
                  self.act_spring, self.act_channel, self.act_rest0, self.act_gain,

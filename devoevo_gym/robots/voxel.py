@@ -39,13 +39,20 @@ VOXEL = 0.01                 # nominal voxel side (m)
 YOUNG = 5e6                  # Pa
 POISSON = 0.35
 SHEAR = YOUNG / (2 * (1 + POISSON))
-VOXEL_MASS = 1e-3            # kg, whatever the voxel's size (as in Kriegman et al.)
+# evosoro writes Density 1e6 kg/m^3 into every VXA: a 1 cm voxel weighs 1 kg,
+# whatever its current size (Voxelyze keeps the nominal mass)
+VOXEL_MASS = 1.0
+# Voxelyze's SlowDampingZ: every voxel is damped towards the ground frame with
+# ratio 0.01 of its own mass and axial stiffness (c = 2 zeta sqrt(m E s))
+GLOBAL_DAMPING = 0.01
 GRAVITY = 9.81
 FRICTION = 1.0               # static; the engine halves it when sliding (0.5, their dynamic value)
 LATTICE = (4, 4, 3)          # voxels along x (forward), y, z (up)
-# A 1 g voxel on 5e4 N/m springs needs 0.5 ms steps to come to rest with 5
-# iterations (at 1 ms the lattice keeps jittering at ~5 mm/s): tested.
-DT = 0.0005
+# A 1 kg voxel on its 5e4 N/m axial springs oscillates at ~36 Hz: 2 ms steps
+# resolve that 14 times a period and the 4 Hz actuation 125 times (0.5 ms
+# changes single gaits' distances, a chaotic contact process, by ~0.3 body
+# lengths on average, not their statistics; benchmarks/engine.py measures).
+DT = 0.002
 SETTLE_TIME = 0.5
 EPISODE_TIME = 10.5
 ACTUATION = 0.14
@@ -162,11 +169,14 @@ def build_body(morphology=None, sizes=None, shape=LATTICE) -> Body:
     centres = np.array(list(itertools.product(*(range(k) for k in shape))), dtype=float)
     positions = (centres + 0.5) * side
     pairs, lengths, stiffness = lattice_springs(shape)
+    stiffness = stiffness * m.size * m.stiffness                      # E A / L grows with the side
     rest = lengths * side * 0.5 * (sizes[pairs[:, 0]] + sizes[pairs[:, 1]])
     radius = 0.5 * side * sizes
     positions[:, 2] += radius.max() - positions[:, 2].min()          # bottom layer on the floor
     half_length = 0.5 * lengths * side
-    return Body(positions=positions, masses=np.full(n, VOXEL_MASS * m.mass), springs=pairs, rest=rest,
+    mass = VOXEL_MASS * m.mass
+    drag = 2 * GLOBAL_DAMPING * np.sqrt(mass * YOUNG * side * m.stiffness)
+    return Body(positions=positions, masses=np.full(n, mass), springs=pairs, rest=rest, drag=np.full(n, drag),
                 stiffness=stiffness, muscle_springs=np.arange(len(pairs)), muscle_channels=pairs,
                 muscle_rest0=np.zeros(len(pairs)), muscle_gain=np.stack([half_length, half_length], axis=1),
                 n_channels=n, track_nodes=np.arange(n), friction=np.full(n, FRICTION), radius=radius)
