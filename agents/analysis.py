@@ -400,6 +400,142 @@ def plot_fitness(condition_dirs, out, confidence: float = 0.99) -> Path:
     return out
 
 
+# --- the voxel robot's figures (Kriegman et al. 2018's conventions) ----------------------
+
+ROLLING_BODY_LENGTHS = 30.0     # the paper's split of voxel gaits: shuffling below, rolling above
+
+
+def population_best(frame) -> pd.DataFrame:
+    """Fitness of the best member of the population at each generation of each run.
+
+    Runs that re-evaluate their survivors (a member id recorded in several
+    generations) hold every member's current fitness in each generation; runs
+    that do not keep their best member, so its fitness is the best found so
+    far.  Columns condition, seed, generation, best.
+    """
+    rows = []
+    for (condition, seed), run in frame.groupby(["condition", "seed"], sort=False):
+        best = run.groupby("generation")["fitness"].max().sort_index()
+        if not run.member.duplicated().any():
+            best = best.cummax()
+        rows.append(pd.DataFrame({"condition": condition, "seed": seed, "generation": best.index,
+                                  "best": best.to_numpy()}))
+    return pd.concat(rows, ignore_index=True)
+
+
+def _median_bands(best: pd.DataFrame, confidence: float, resamples: int, points: int = 400) -> dict:
+    """Per condition: (generations, median over runs, CI low, CI high), at most ``points`` generations."""
+    bands = {}
+    for condition in dict.fromkeys(best.condition):
+        table = best[best.condition == condition].pivot(index="generation", columns="seed", values="best").dropna()
+        index = table.index[np.unique(np.linspace(0, len(table) - 1, min(points, len(table))).round().astype(int))]
+        values = table.loc[index].to_numpy()
+        if values.shape[1] < 2:
+            median = np.median(values, axis=1)
+            bands[condition] = (index.to_numpy(), median, median, median)
+            continue
+        ci = stats.bootstrap((values,), np.median, axis=1, n_resamples=resamples, confidence_level=confidence,
+                             method="percentile", random_state=np.random.default_rng(0)).confidence_interval
+        bands[condition] = (index.to_numpy(), np.median(values, axis=1), ci.low, ci.high)
+    return bands
+
+
+def figure_median_fitness(frame, confidence: float = 0.95, resamples: int = 20_000, development_end=None,
+                          unit: str = "body lengths"):
+    """Median over runs of the population's best fitness, with its bootstrapped CI (Kriegman Fig. 2)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    best = population_best(frame)
+    for condition, (x, median, low, high) in _median_bands(best, confidence, resamples).items():
+        runs = best[best.condition == condition].seed.nunique()
+        line, = ax.plot(x, median, label=f"{condition} ({runs} runs)")
+        ax.fill_between(x, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
+    if development_end:
+        ax.axvline(development_end, color="0.4", ls=":", lw=1)
+        ax.text(development_end, 0.98, " end of development", transform=ax.get_xaxis_transform(),
+                va="top", fontsize=8, color="0.3")
+    ax.set_xlabel("generation")
+    ax.set_ylabel(f"best fitness in the population ({unit})")
+    ax.set_title(f"Median of runs, {confidence:.0%} bootstrapped CI ({resamples} resamples)", fontsize=10)
+    ax.legend(frameon=False, fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def figure_trajectories(frame, threshold: float = ROLLING_BODY_LENGTHS, unit: str = "body lengths"):
+    """Every run's best fitness over generations, one panel per condition, coloured by
+    where it ends: shuffling (below ``threshold``) or rolling (above)."""
+    plt = _plt()
+    best = population_best(frame)
+    conditions = list(dict.fromkeys(best.condition))
+    fig, axes = plt.subplots(1, len(conditions), figsize=(4.2 * len(conditions), 3.6), sharey=True, squeeze=False)
+    for ax, condition in zip(axes[0], conditions):
+        group = best[best.condition == condition]
+        counts = {False: 0, True: 0}
+        for _, run in group.groupby("seed"):
+            rolls = bool(run.best.iloc[-1] > threshold)
+            counts[rolls] += 1
+            ax.plot(run.generation, run.best, color="C3" if rolls else "C0", lw=0.8, alpha=0.7)
+        ax.axhline(threshold, color="0.5", ls="--", lw=0.8)
+        ax.set_title(f"{condition}: {counts[False]} shuffling, {counts[True]} rolling", fontsize=10)
+        ax.set_xlabel("generation")
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel(f"best fitness ({unit}); blue < {threshold:g} < red")
+    fig.tight_layout()
+    return fig
+
+
+def voxel_report(condition_dirs, out, development_end=None, reference=None) -> Path:
+    """The voxel experiment's figures (PNG and SVG) and ``report.md``: per condition the
+    median best fitness at the end of development and at the end, with 95 % bootstrapped
+    CIs, rolling runs, and paired Wilcoxon tests against ``reference`` (default: the last)."""
+    out = Path(out)
+    frame = load_records(*condition_dirs)
+    best = population_best(frame)
+    conditions = list(dict.fromkeys(best.condition))
+    reference = reference or conditions[-1]
+    figures = {"median_fitness": figure_median_fitness(frame, development_end=development_end),
+               "trajectories": figure_trajectories(frame)}
+    for name, fig in figures.items():
+        _save(fig, out, name)
+    last = int(best.generation.max())
+    moments = [("end of development", development_end)] if development_end and development_end < last else []
+    moments.append(("end", last))
+
+    def at(condition, generation):
+        g = best[(best.condition == condition) & (best.generation <= generation)]
+        return g[g.generation == g.generation.max()].set_index("seed").best
+
+    lines = [f"# Voxel robots: {', '.join(conditions)}", "",
+             f"Best fitness in the population (body lengths), median over runs with its 95 % percentile-bootstrap "
+             f"CI (20 000 resamples); p: paired Wilcoxon signed-rank test of `{reference}` against each condition "
+             f"on common seeds; rolling: runs above {ROLLING_BODY_LENGTHS:g} body lengths at the end.", "",
+             "| condition | runs | " + " | ".join(f"{name} (gen {g}): median [95 % CI] | p" for name, g in moments)
+             + " | rolling |",
+             "|---|---|" + "---|---|" * len(moments) + "---|"]
+    for c in conditions:
+        cells = []
+        for _, g in moments:
+            values = at(c, g)
+            median, (low, high) = bootstrap_median_ci(values.to_numpy())
+            if c == reference:
+                p = "—"
+            else:
+                ref = at(reference, g)
+                common = values.index.intersection(ref.index)
+                p = f"{paired_test(ref[common].to_numpy(), values[common].to_numpy())['wilcoxon_p']:.3g}" \
+                    if len(common) >= 2 else "—"
+            cells.append(f"{median:.2f} [{low:.2f}, {high:.2f}] | {p}")
+        runs = at(c, last)
+        lines.append(f"| {c} | {len(runs)} | " + " | ".join(cells)
+                     + f" | {int((runs > ROLLING_BODY_LENGTHS).sum())}/{len(runs)} |")
+    lines += ["", "## Figures", ""] + [f"![{name}]({name}.png)\n" for name in figures]
+    (out / "report.md").write_text("\n".join(lines))
+    best.to_csv(out / "population_best.csv", index=False)
+    return out / "report.md"
+
+
 # --- the report ------------------------------------------------------------------------
 
 def report(condition_dirs, out) -> Path:

@@ -121,3 +121,44 @@ def test_evo_devo_growth_within_an_episode():
     assert seen[0.0] == 0.5 and seen[10.0] == pytest.approx(0.5, abs=0.01)
     assert seen[25.0] == pytest.approx(0.75, abs=0.01)
     assert seen[40.0] == pytest.approx(1.0, abs=0.01) and seen[60.0] == 1.0
+
+
+def test_population_best_without_and_with_reevaluation():
+    # no re-evaluation: each member recorded once; the population keeps its best -> running maximum
+    once = synthetic_run("evo", fitness=lambda g, i: float((g % 3) * 10 + i))
+    best = analysis.population_best(once).set_index("generation").best
+    assert best.loc[1] == 13 and best.loc[2] == 23 and best.loc[3] == 23     # gen 3 holds 3 at most
+    # re-evaluated survivors: the same member in several generations -> the generation's own best
+    again = once.copy()
+    again["member"] = again["index"]
+    best = analysis.population_best(again).set_index("generation").best
+    assert best.loc[3] == 3 and best.loc[5] == 23
+
+
+def test_voxel_report(tmp_path):
+    frames = []
+    for seed in range(1, 7):
+        frames.append(synthetic_run("evo", seed, 40, fitness=lambda g, i, s=seed: g * 0.5 + i + s))
+        frames.append(synthetic_run("devo-evo", seed, 40, fitness=lambda g, i, s=seed: g * 1.0 + i + s))
+    frame = pd.concat(frames, ignore_index=True)
+    table = analysis.population_best(frame)
+    bands = analysis._median_bands(table, 0.95, 2000)
+    x, median, low, high = bands["devo-evo"]
+    assert median[-1] == pytest.approx(40 + 3 + 3.5)                    # g + best member + median seed
+    assert (low <= median).all() and (median <= high).all() and (high - low).max() > 0
+
+    def fake_load(*dirs, **kwargs):
+        return frame
+
+    original, analysis.load_records = analysis.load_records, fake_load
+    try:
+        path = analysis.voxel_report(["evo", "devo-evo"], tmp_path, development_end=20)
+    finally:
+        analysis.load_records = original
+    text = path.read_text()
+    for name in ("median_fitness", "trajectories"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 5_000
+    assert "| evo | 6 | 16.50 [" in text                      # gen 20: 10 + 3 + 3.5 (median seed)
+    assert "| devo-evo | 6 | 26.50 [" in text
+    assert "0.0312" in text or "0.031" in text                 # 6 paired seeds, all higher: exact p = 1/32
+    assert "6/6" in text and "0/6" in text                     # devo-evo > 30 body lengths, evo below
