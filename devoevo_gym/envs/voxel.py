@@ -1,4 +1,5 @@
-"""Gymnasium environment of the 3D voxel robot (Kriegman, Cheney & Bongard 2018): open-loop gaits."""
+"""Gymnasium environments of the 3D voxel robot (Kriegman, Cheney & Bongard 2018): open-loop gaits (ES)
+and closed loop (RL)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,8 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from devoevo_gym import rendering
-from devoevo_gym.envs.starfish import (DIVERGED_REWARD, MORPHOLOGY_SPACE, _check_action_array, _RobotEnvBase,
-                                       _RobotVectorBase, diverged_lanes)
+from devoevo_gym.envs.base import (DIVERGED_REWARD, MORPHOLOGY_SPACE, ClosedLoopEnv, ClosedLoopVectorEnv,
+                                   RobotEnv, RobotVectorEnv, check_action_array, diverged_lanes)
 from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import World
 from devoevo_gym.robots import voxel as vx
@@ -78,7 +79,7 @@ def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> dict:
             "rolled": np.abs(revolutions) >= 2.0, "finite": finite}
 
 
-class VoxelGaitEnv(_RobotEnvBase):
+class VoxelGaitEnv(RobotEnv):
     """The voxel robot of Kriegman et al. 2018: one step evaluates a whole 10.5 s gait.
 
     ## Description
@@ -137,7 +138,7 @@ class VoxelGaitEnv(_RobotEnvBase):
     def step(self, action):
         if not self._ready:
             raise RuntimeError("call reset() before step()")
-        genes = vx.decode(_check_action_array(action, self.action_space.shape, "VoxelGait"), self.encoding)
+        genes = vx.decode(check_action_array(action, self.action_space.shape, "VoxelGait"), self.encoding)
         world = make_world([self.morphology], genes["size_start"])
         on_chunk = None
         if self.render_mode is not None:
@@ -165,7 +166,7 @@ class VoxelGaitEnv(_RobotEnvBase):
         return None
 
 
-class VoxelGaitVectorEnv(_RobotVectorBase):
+class VoxelGaitVectorEnv(RobotVectorEnv):
     """N voxel gait episodes per ``step`` in one batched kernel call (same-step autoreset)."""
 
     metadata = {"render_modes": [], "render_fps": 20, "autoreset_mode": AutoresetMode.SAME_STEP}
@@ -191,7 +192,7 @@ class VoxelGaitVectorEnv(_RobotVectorBase):
     def step(self, actions):
         if not self._ready:
             raise RuntimeError("call reset() before step()")
-        genes = vx.decode(_check_action_array(actions, self.action_space.shape, "VoxelGait vector env"),
+        genes = vx.decode(check_action_array(actions, self.action_space.shape, "VoxelGait vector env"),
                           self.encoding)
         result = run_voxel_gaits(make_world(self.morphologies, genes["size_start"]), genes)
         n = self.num_envs
