@@ -24,6 +24,7 @@ _ENVS = {
     "DevoEvo/StarfishGait-v0": ("StarfishGaitEnv", "StarfishGaitVectorEnv"),
     "DevoEvo/Starfish-v0": ("StarfishEnv", "StarfishVectorEnv"),
     "DevoEvo/VoxelGait-v0": ("VoxelGaitEnv", "VoxelGaitVectorEnv"),
+    "DevoEvo/Voxel-v0": ("VoxelEnv", "VoxelVectorEnv"),
 }
 
 for _id, (_single, _vector) in _ENVS.items():

@@ -89,3 +89,12 @@ def test_sac_smoke(tmp_path):
     out = train(tmp_path / "sac", algo="sac", timesteps=300, num_envs=2, frame_skip=200, seed=0)
     result = evaluate(out, episodes=1)
     assert np.isfinite(result["distance"])
+
+
+def test_ppo_on_the_voxel_robot_with_a_mass_curriculum(tmp_path):
+    out = train(tmp_path / "voxel", algo="ppo", env_id="DevoEvo/Voxel-v0", timesteps=1024, num_envs=4,
+                schedule="mass:0.25@4", frame_skip=250, seed=0)
+    history = json.loads((out / "_curriculum.json").read_text())
+    assert history[0][1] == 1 and history[-1][1] >= 4
+    result = evaluate(out, episodes=1, morphology={"mass": 0.25}, video=tmp_path / "voxel.gif")
+    assert np.isfinite(result["distance"]) and (tmp_path / "voxel.gif").stat().st_size > 10_000

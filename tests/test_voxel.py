@@ -182,3 +182,78 @@ def test_global_damping_slows_a_free_lattice_exponentially():
     world.run(round(0.5 / voxel.DT))
     rate = 2 * voxel.GLOBAL_DAMPING * np.sqrt(voxel.YOUNG * voxel.VOXEL / voxel.VOXEL_MASS)
     assert world.vel[0, :, 0].mean() == pytest.approx(np.exp(-rate * 0.5), rel=1e-6)
+
+
+# --- the closed-loop environment ---------------------------------------------------------
+
+from devoevo_gym.envs.voxel import VOXEL_OBS_SIZE, VoxelVectorEnv  # noqa: E402
+
+CLOSED = "DevoEvo/Voxel-v0"
+
+
+def test_closed_loop_voxel_env_checkers():
+    check_env(gym.make(CLOSED).unwrapped, skip_render_check=False)
+    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    sb3_env_checker.check_env(gym.make(CLOSED).unwrapped, warn=True)
+    assert isinstance(gym.make_vec(CLOSED, num_envs=2), VoxelVectorEnv)
+
+
+def test_closed_loop_voxel_episode_rests_when_idle_and_moves_when_pulsed():
+    env = gym.make(CLOSED)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (VOXEL_OBS_SIZE,) and obs.dtype == np.float32
+    assert np.abs(obs[144:288]).max() < 1e-3                      # settled: every voxel at rest
+    total, steps, done = 0.0, 0, False
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(np.zeros(48, np.float32))
+        total, steps, done = total + reward, steps + 1, terminated or truncated
+    assert truncated and not terminated and steps == 500 and obs[291] == pytest.approx(1.0)
+    assert abs(info["distance"]) < 1e-3 and total == pytest.approx(info["distance"], abs=1e-9)
+    # a travelling wave of scale commands through the closed loop moves the robot
+    env.reset(seed=0)
+    phase = np.arange(4).repeat(12) / 4                           # one phase per x slice
+    for k in range(500):
+        info = env.step(np.sin(2 * np.pi * (4 * k * 0.02 - phase)).astype(np.float32))[4]
+    assert abs(info["distance"]) > 0.1
+
+
+def test_closed_loop_voxel_commands_set_scales_clip_and_reject_nan():
+    env = gym.make(CLOSED)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.full(48, np.nan))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(47))
+    a = env.unwrapped
+    a.reset()
+    big = a.step(np.full(48, 5.0, dtype=np.float32))[0]
+    assert voxel_scales(a.world) == pytest.approx(1.14)
+    a.reset()
+    assert np.array_equal(big, a.step(np.full(48, 1.0, dtype=np.float32))[0])
+
+
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+def test_closed_loop_voxel_vector_env_matches_single_envs(mode):
+    from gymnasium.vector import AutoresetMode
+
+    n, rng = 3, np.random.default_rng(4)
+    vec = gym.make_vec(CLOSED, num_envs=n, frame_skip=250, autoreset_mode=AutoresetMode(mode))  # 20 steps
+    singles = [gym.make(CLOSED, frame_skip=250, morphology={"mass": 0.25 + 0.25 * i}) for i in range(n)]
+    vec.unwrapped.set_morphology([{"mass": 0.25 + 0.25 * i} for i in range(n)])
+    vobs, _ = vec.reset(seed=0)
+    assert np.array_equal(vobs, np.stack([e.reset(seed=i)[0] for i, e in enumerate(singles)]))
+    done = np.zeros(n, bool)
+    for t in range(24):                                           # crosses an autoreset
+        actions = rng.uniform(-1, 1, (n, 48)).astype(np.float32)
+        vobs, vrew, vterm, vtrunc, vinfo = vec.step(actions)
+        for i, e in enumerate(singles):
+            if done[i] and mode == "NextStep":
+                obs, rew, term, trunc = e.reset()[0], 0.0, False, False
+            else:
+                obs, rew, term, trunc, _ = e.step(actions[i])
+                if (term or trunc) and mode == "SameStep":
+                    assert np.array_equal(vinfo["final_obs"][i], obs)
+                    obs = e.reset()[0]
+            assert np.array_equal(vobs[i], obs), (t, i)
+            assert vrew[i] == rew and vterm[i] == term and vtrunc[i] == trunc
+        done = vterm | vtrunc

@@ -2,7 +2,7 @@
 
 from devoevo_gym.envs.starfish import (StarfishEnv, StarfishGaitEnv, StarfishGaitVectorEnv,
                                        StarfishVectorEnv)
-from devoevo_gym.envs.voxel import VoxelGaitEnv, VoxelGaitVectorEnv
+from devoevo_gym.envs.voxel import VoxelEnv, VoxelGaitEnv, VoxelGaitVectorEnv, VoxelVectorEnv
 
 __all__ = ["StarfishGaitEnv", "StarfishGaitVectorEnv", "StarfishEnv", "StarfishVectorEnv",
-           "VoxelGaitEnv", "VoxelGaitVectorEnv"]
+           "VoxelGaitEnv", "VoxelGaitVectorEnv", "VoxelEnv", "VoxelVectorEnv"]

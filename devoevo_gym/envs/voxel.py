@@ -204,3 +204,116 @@ class VoxelGaitVectorEnv(RobotVectorEnv):
         self.morphologies = list(self._pending)
         return (self._observations(), result["fitness"].astype(np.float64),
                 np.ones(n, dtype=bool), np.zeros(n, dtype=bool), infos)
+
+
+# ---------------------------------------------------------------------------
+# Closed loop
+# ---------------------------------------------------------------------------
+
+N_VOXELS = int(np.prod(vx.LATTICE))
+VOXEL_COMMAND_SPACE = spaces.Box(-1.0, 1.0, (N_VOXELS,), np.float32)
+VOXEL_OBS_SIZE = 6 * N_VOXELS + 4
+
+
+class _VoxelClosedLoop:
+    """The voxel robot's timing and hooks for the closed-loop envs (see envs.base)."""
+
+    dt = vx.DT
+    settle_steps = SETTLE_STEPS
+    episode_steps = EPISODE_STEPS
+    distance_unit = vx.BODY_LENGTH
+
+    def _settled_world(self, morphologies, rngs) -> World:
+        # deterministic (no motor noise): the RNGs are not drawn from
+        world = make_world(morphologies, [np.ones(N_VOXELS)] * len(morphologies))
+        world.set_offsets(np.ones((N_VOXELS, len(morphologies))))
+        world.run(SETTLE_STEPS)
+        return world
+
+    def _apply_commands(self, world: World, commands: np.ndarray) -> None:
+        """Commands (n, 48) in [-1, 1] -> voxel scales 1 +- 0.14 (the gait's amplitude)."""
+        world.set_offsets(1.0 + vx.ACTUATION * np.clip(commands, -1.0, 1.0).T)
+
+    def _observe(self, world: World, state) -> np.ndarray:
+        """(n_bodies, VOXEL_OBS_SIZE) float32 observations, see VoxelEnv's table."""
+        n = world.n_bodies
+        rel = world.pos[:, :, :n] - world.centre()[:, None, :n]          # (3, 48, n)
+        vel = world.vel[:, :, :n]
+        angle = world.track_angle[:n]
+        t = (state.elapsed * vx.DT - vx.SETTLE_TIME) / (vx.EPISODE_TIME - vx.SETTLE_TIME)
+        obs = np.concatenate([rel.reshape(-1, n).T, vel.reshape(-1, n).T,
+                              np.stack([np.sin(angle), np.cos(angle), state.angular_velocity,
+                                        np.broadcast_to(t, (n,))], axis=1)], axis=1)
+        return np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
+
+    def _draw(self, world: World, lane: int) -> np.ndarray:
+        return draw_voxel_robot(world, lane)
+
+
+class VoxelEnv(_VoxelClosedLoop, ClosedLoopEnv):
+    """Closed-loop control of the voxel robot, for reinforcement learning.
+
+    ## Description
+    The 4 x 4 x 3 voxel robot of :class:`VoxelGaitEnv`, driven step by step:
+    each ``step`` holds one scale command per voxel for ``frame_skip`` physics
+    steps (2 ms each).  ``reset`` puts the robot on the floor at nominal size
+    and lets it settle for 0.5 s.
+
+    ## Action Space
+    ``Box(-1, 1, (48,), float32)``: voxel i's scale is ``1 + 0.14 a_i`` (the
+    gait's pulse amplitude), voxels in lattice order (x slowest, z fastest).
+    Values outside the box are clipped; NaN/inf or a wrong shape raise
+    ``ValueError``.
+
+    ## Observation Space
+    ``Box(-inf, inf, (292,), float32)``, world axes (x forward, z up):
+
+    | index    | meaning                                                  |
+    |----------|----------------------------------------------------------|
+    | 0-143    | x (0-47), y (48-95), z (96-143) of each voxel relative to the centre (m) |
+    | 144-287  | x, y, z velocities of the voxels (m/s), same order       |
+    | 288, 289 | sin and cos of the body's angle in the x-z plane (rolling) |
+    | 290      | its angular velocity (rad/s) over the last step          |
+    | 291      | time since settling / 10 s (0 to 1)                      |
+
+    ## Rewards
+    The centre's x progress during the step, in body lengths (4 cm), as the
+    gait env's fitness.  0.0 if the simulation diverges.
+
+    ## Episode End
+    Truncated 10 s after settling (500 steps at ``frame_skip`` 10; the last
+    step is shorter when frame_skip does not divide 5000).  Terminated, with
+    ``info["diverged"]``, if the simulation diverges.  ``info``:
+    ``distance`` (body lengths) and ``revolutions`` since settling, ``diverged``.
+
+    ## Arguments
+    | kwarg       | default | meaning                                  |
+    |-------------|---------|------------------------------------------|
+    | morphology  | adult   | the starting morphology (e.g. ``{"mass": 0.25}``) |
+    | frame_skip  | 10      | physics steps per env step (20 ms)       |
+    | render_mode | None    | "rgb_array" or "human"                   |
+
+    ## Vectorized environment
+    :class:`VoxelVectorEnv` (``gym.make_vec``): all sub-envs in one kernel
+    call per step, next-step (default) or same-step autoreset.
+
+    ## Version History
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
+
+    def __init__(self, morphology=None, frame_skip: int = 10, render_mode=None):
+        self._init_closed_loop(morphology, frame_skip, False, render_mode, VOXEL_COMMAND_SPACE, VOXEL_OBS_SIZE)
+
+
+class VoxelVectorEnv(_VoxelClosedLoop, ClosedLoopVectorEnv):
+    """N closed-loop voxel robots in one World: one kernel call per ``step``
+    (see :class:`devoevo_gym.envs.base.ClosedLoopVectorEnv` for the autoreset)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50, "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, morphology=None, frame_skip: int = 10, render_mode=None,
+                 autoreset_mode=AutoresetMode.NEXT_STEP):
+        self._init_closed_loop(num_envs, morphology, frame_skip, False, render_mode, autoreset_mode,
+                               VOXEL_COMMAND_SPACE, VOXEL_OBS_SIZE)
