@@ -8,6 +8,8 @@ executor, including Ray workers on other machines sharing the folder.
 
 from __future__ import annotations
 
+import os
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
@@ -17,6 +19,18 @@ from agents.records import RunFolderError
 from agents.runner import RunConfig, run_evolution, run_state
 
 POLL_S = 0.5
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """Pool-worker initializer: when the parent is killed (SIGTERM/SIGKILL do not
+    reach the workers, unlike Ctrl-C), stop instead of running on unattended;
+    the run resumes from its last checkpoint."""
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
 def _run_task(config_dict: dict, run_dir: str) -> str:
@@ -117,7 +131,8 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
                 except RunFolderError as exc:
                     failures.append((run_dir, exc))
         elif executor == "local":
-            with ProcessPoolExecutor(max_workers=int(workers), mp_context=get_context("spawn")) as pool:
+            with ProcessPoolExecutor(max_workers=int(workers), mp_context=get_context("spawn"),
+                                     initializer=_exit_with_parent, initargs=(os.getpid(),)) as pool:
                 futures = {pool.submit(_run_task, c.to_dict(), d): d for c, d in pending}
                 waiting = set(futures)
                 while waiting:

@@ -17,7 +17,7 @@ from agents.base import mirror
 from agents.cli import main as cli_main
 from agents.executors import run_many
 from agents.mu_lambda import MuLambdaES
-from agents.runner import RunConfig, run_evolution
+from agents.runner import RunConfig, run_evolution, run_state
 
 # short episodes (settling + 2.6 s of gait) keep these tests quick
 FAST = {"episode_time": 12.0}
@@ -158,6 +158,30 @@ def test_resume_after_kill_9(tmp_path):
     reference = tmp_path / "ref"
     subprocess.run(cmd[:-3] + ["--out", str(reference), "--quiet"], check=True, stdout=subprocess.DEVNULL)
     pd.testing.assert_frame_equal(read(out / "seed_0003"), read(reference / "seed_0003"))
+
+
+def test_pool_workers_stop_when_their_parent_is_killed(tmp_path):
+    """SIGKILL of the parent does not reach its pool workers: they must notice
+    and stop rather than run on, unattended, in the folders."""
+    out = tmp_path / "runs"
+    cmd = [sys.executable, "-m", "agents.cli", "evolve", "--schedule", "adult", "--generations", "100000", "--seeds", "1-2",
+           "--workers", "2", "--population", "1+2", "--episode-time", "12", "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    runs = [out / "seed_0001", out / "seed_0002"]
+    deadline = time.time() + 120
+    while time.time() < deadline and not all((r / records.PROGRESS).exists() for r in runs):
+        time.sleep(0.05)
+    assert proc.poll() is None and all((r / records.PROGRESS).exists() for r in runs)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    time.sleep(3.0)                       # the workers' watchdogs poll every second
+
+    def generations():
+        return [run_state(r)["generation"] for r in runs]
+
+    before = generations()
+    time.sleep(2.0)
+    assert generations() == before
 
 
 def test_refuses_a_folder_of_another_config(tmp_path):
