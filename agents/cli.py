@@ -18,6 +18,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+from agents import records
 from agents.records import RunFolderError
 from agents.runner import RunConfig, parse_population, run_state
 from devoevo_gym.development import parse_schedule
@@ -228,7 +229,16 @@ def cmd_report(args) -> int:
         dirs += _condition_dirs(d)
     if not dirs:
         raise ValueError("no runs under " + ", ".join(args.dirs))
-    path = report(dirs, args.out)
+    configs = [records.read_json(run / records.CONFIG, "config")["run"]
+               for d in dirs for run in sorted(d.glob("seed_*"))[:1] if (run / records.CONFIG).exists()]
+    if any("Voxel" in c["env_id"] for c in configs):
+        # Kriegman et al.'s conventions: medians, bootstrapped CIs, shuffling/rolling split
+        from agents.analysis import voxel_report
+
+        development = max(parse_schedule(c["schedule"]).length for c in configs)
+        path = voxel_report(dirs, args.out, development_end=development or None)
+    else:
+        path = report(dirs, args.out)
     print(f"report: {path}")
     return 0
 
@@ -345,7 +355,8 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--out", default="fitness.png")
     plot.set_defaults(func=cmd_plot)
 
-    rep = sub.add_parser("report", help="the paper's figures and a table of final fitness per condition")
+    rep = sub.add_parser("report", help="the paper's figures and a table of final fitness per condition "
+                                        "(voxel runs: Kriegman et al.'s median fitness and rolling split)")
     rep.add_argument("dirs", nargs="+", help="condition folders (as evolve --out wrote them) or an experiment folder; "
                                              "the first condition is the reference of the paired tests")
     rep.add_argument("--out", default="report")

@@ -162,3 +162,15 @@ def test_voxel_report(tmp_path):
     assert "| devo-evo | 6 | 26.50 [" in text
     assert "0.0312" in text or "0.031" in text                 # 6 paired seeds, all higher: exact p = 1/32
     assert "6/6" in text and "0/6" in text                     # devo-evo > 30 body lengths, evo below
+
+
+def test_voxel_runs_get_the_voxel_report(tmp_path):
+    common = ["--env", "DevoEvo/VoxelGait-v0", "--optimizer", "afpo", "--population", "3", "--generations", "4",
+              "--seeds", "1-2", "--checkpoint-every", "2", "--quiet"]
+    assert cli_main(["evolve", "--schedule", "adult", "--out", str(tmp_path / "evo")] + common) == 0
+    assert cli_main(["evolve", "--schedule", "mass:0.25@2", "--out", str(tmp_path / "devo-evo")] + common) == 0
+    assert cli_main(["report", str(tmp_path / "evo"), str(tmp_path / "devo-evo"),
+                     "--out", str(tmp_path / "report")]) == 0
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "end of development (gen 2)" in text and "| evo | 2 |" in text and "| devo-evo | 2 |" in text
+    assert (tmp_path / "report" / "median_fitness.png").exists() and (tmp_path / "report" / "trajectories.svg").exists()
