@@ -263,9 +263,11 @@ def cmd_replay(args) -> int:
     best = rows.loc[rows.fitness.idxmax()]
     morphology = Morphology(best["size"], best["stiffness"], best["mass"], best["gravity"])
     info = record_gait(np.asarray(best.genotype, dtype=np.float32), args.video, morphology=morphology,
-                       seed=args.seed, **config.env_kwargs)
-    print(f"generation {generation}, member {best.member}: recorded fitness {best.fitness:.2f} m, "
-          f"this replay {info['distance']:.2f} m (new motor noise), revolutions {info['revolutions']:+.2f}\n"
+                       seed=args.seed, env_id=config.env_id, **config.env_kwargs)
+    # the voxel robot has no motor noise: its replay is exact
+    unit, note = ("body lengths", "") if "Voxel" in config.env_id else ("m", " (new motor noise)")
+    print(f"generation {generation}, member {best.member}: recorded fitness {best.fitness:.2f} {unit}, "
+          f"this replay {info['distance']:.2f} {unit}{note}, revolutions {info['revolutions']:+.2f}\n"
           f"video: {args.video}")
     return 0
 

@@ -164,7 +164,7 @@ def test_voxel_report(tmp_path):
     assert "6/6" in text and "0/6" in text                     # devo-evo > 30 body lengths, evo below
 
 
-def test_voxel_runs_get_the_voxel_report(tmp_path):
+def test_voxel_runs_get_the_voxel_report_and_replay_exactly(tmp_path, capsys):
     common = ["--env", "DevoEvo/VoxelGait-v0", "--optimizer", "afpo", "--population", "3", "--generations", "4",
               "--seeds", "1-2", "--checkpoint-every", "2", "--quiet"]
     assert cli_main(["evolve", "--schedule", "adult", "--out", str(tmp_path / "evo")] + common) == 0
@@ -174,3 +174,10 @@ def test_voxel_runs_get_the_voxel_report(tmp_path):
     text = (tmp_path / "report" / "report.md").read_text()
     assert "end of development (gen 2)" in text and "| evo | 2 |" in text and "| devo-evo | 2 |" in text
     assert (tmp_path / "report" / "median_fitness.png").exists() and (tmp_path / "report" / "trajectories.svg").exists()
+    # no motor noise: the film of the best member reproduces its recorded fitness
+    assert cli_main(["replay", str(tmp_path / "devo-evo" / "seed_0001"), "--generation", "1",
+                     "--video", str(tmp_path / "best.gif")]) == 0
+    out = capsys.readouterr().out
+    recorded = out.split("recorded fitness ")[1].split(" body lengths")[0]
+    assert out.split("this replay ")[1].split(" body lengths")[0] == recorded
+    assert (tmp_path / "best.gif").stat().st_size > 10_000
