@@ -109,13 +109,17 @@ def test_evo_devo_interpolates_size_and_phase():
     world = make_world([Morphology()], genes["size_start"])
     offsets = {}
     run_voxel_gaits(world, genes, on_chunk=lambda w: offsets.setdefault(w.step, (w.ch_offset[0, 0],
-                                                                                   w.ch_sin[0, 0])))
+                                                                                   w.ch_sin[0, 0],
+                                                                                   w.radius[0, 0])))
     start, end = SETTLE_STEPS, round(10.5 / voxel.DT)
     mid = start + (end - start) // 2
     assert offsets[start][0] == 1.0                          # 0.5 s: the start size
     assert offsets[mid + GROWTH_STEPS][0] == pytest.approx(1.375, abs=1e-3)   # 5.5 s: halfway
     assert offsets[end][0] == pytest.approx(1.75, abs=2e-3)         # 10.5 s: the end size
     assert offsets[mid + GROWTH_STEPS][1] == pytest.approx(np.sin(2 * np.pi * 0.25), abs=1e-2)
+    # the floor contact follows the voxel's size: radius half its side
+    assert offsets[start][2] == 0.5 * voxel.VOXEL
+    assert offsets[mid + GROWTH_STEPS][2] == pytest.approx(0.5 * voxel.VOXEL * 1.375, rel=1e-3)
 
 
 def test_a_lighter_robot_follows_its_actuation_faster():

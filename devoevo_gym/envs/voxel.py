@@ -57,6 +57,7 @@ def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> dict:
     evo_devo = not (np.array_equal(genes["size_start"], genes["size_end"])
                     and np.array_equal(genes["phase_start"], genes["phase_end"]))
     _set_voxels(world, genes["size_start"], genes["phase_start"])
+    radius_per_size = world.radius[:, :n] / genes["size_start"].T       # half the voxel side, per lane
     world.run(SETTLE_STEPS)
     x0 = world.centre()[0, :n].copy()
     angle0 = world.track_angle[:n].copy()
@@ -67,8 +68,9 @@ def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> dict:
         if evo_devo:
             # linear from the start values at 0.5 s to the end values at 10.5 s
             p = (world.step - SETTLE_STEPS) / (EPISODE_STEPS - SETTLE_STEPS)
-            _set_voxels(world, genes["size_start"] + p * (genes["size_end"] - genes["size_start"]),
-                        genes["phase_start"] + p * (genes["phase_end"] - genes["phase_start"]))
+            sizes = genes["size_start"] + p * (genes["size_end"] - genes["size_start"])
+            _set_voxels(world, sizes, genes["phase_start"] + p * (genes["phase_end"] - genes["phase_start"]))
+            world.set_radius(radius_per_size * sizes.T)                  # contact follows the size
         world.run(min(steps, EPISODE_STEPS - world.step))
         if on_chunk is not None:
             on_chunk(world)

@@ -214,6 +214,11 @@ class World:
         self.ch_offset[:, :self.n_bodies] = offset
         self._repad()
 
+    def set_radius(self, radius):
+        """Change the particles' contact radii (growth), shape (N, n_bodies)."""
+        self.radius[:, :self.n_bodies] = radius
+        self.radius[:, self.n_bodies:] = self.radius[:, :1]
+
     def set_rest_lengths(self, rest, muscle_rest0, muscle_gain):
         """Change the bodies' rest lengths (growth): springs (S, n), muscles (M, n) each."""
         n = self.n_bodies
