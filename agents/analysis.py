@@ -409,9 +409,10 @@ def population_best(frame) -> pd.DataFrame:
     """Fitness of the best member of the population at each generation of each run.
 
     Runs that re-evaluate their survivors (a member id recorded in several
-    generations) hold every member's current fitness in each generation; runs
-    that do not keep their best member, so its fitness is the best found so
-    far.  Columns condition, seed, generation, best.
+    generations) hold every member's current fitness in each generation.  Runs
+    that do not re-evaluate record only the newcomers, but always keep their
+    best member, so the population's best is the best found so far.  Columns
+    condition, seed, generation, best.
     """
     rows = []
     for (condition, seed), run in frame.groupby(["condition", "seed"], sort=False):
@@ -424,7 +425,8 @@ def population_best(frame) -> pd.DataFrame:
 
 
 def _median_bands(best: pd.DataFrame, confidence: float, resamples: int, points: int = 400) -> dict:
-    """Per condition: (generations, median over runs, CI low, CI high), at most ``points`` generations."""
+    """Per condition: (generations, median over runs, CI low, CI high), at most ``points`` generations
+    (up to the shortest run: a median needs every run)."""
     bands = {}
     for condition in dict.fromkeys(best.condition):
         table = best[best.condition == condition].pivot(index="generation", columns="seed", values="best").dropna()
@@ -434,8 +436,10 @@ def _median_bands(best: pd.DataFrame, confidence: float, resamples: int, points:
             median = np.median(values, axis=1)
             bands[condition] = (index.to_numpy(), median, median, median)
             continue
-        ci = stats.bootstrap((values,), np.median, axis=1, n_resamples=resamples, confidence_level=confidence,
-                             method="percentile", random_state=np.random.default_rng(0)).confidence_interval
+        # batch: resamples in slices, not one (points x resamples x runs) array
+        ci = stats.bootstrap((values,), np.median, axis=1, n_resamples=resamples, batch=1000,
+                             confidence_level=confidence, method="percentile",
+                             random_state=np.random.default_rng(0)).confidence_interval
         bands[condition] = (index.to_numpy(), np.median(values, axis=1), ci.low, ci.high)
     return bands
 
@@ -450,7 +454,7 @@ def figure_median_fitness(frame, confidence: float = 0.95, resamples: int = 20_0
         runs = best[best.condition == condition].seed.nunique()
         line, = ax.plot(x, median, label=f"{condition} ({runs} runs)")
         ax.fill_between(x, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
-    if development_end:
+    if development_end and development_end < best.generation.max():
         ax.axvline(development_end, color="0.4", ls=":", lw=1)
         ax.text(development_end, 0.98, " end of development", transform=ax.get_xaxis_transform(),
                 va="top", fontsize=8, color="0.3")
@@ -489,12 +493,14 @@ def figure_trajectories(frame, threshold: float = ROLLING_BODY_LENGTHS, unit: st
 def voxel_report(condition_dirs, out, development_end=None, reference=None) -> Path:
     """The voxel experiment's figures (PNG and SVG) and ``report.md``: per condition the
     median best fitness at the end of development and at the end, with 95 % bootstrapped
-    CIs, rolling runs, and paired Wilcoxon tests against ``reference`` (default: the last)."""
+    CIs, rolling runs, and paired Wilcoxon tests against ``reference`` (default: the first)."""
     out = Path(out)
     frame = load_records(*condition_dirs)
     best = population_best(frame)
     conditions = list(dict.fromkeys(best.condition))
-    reference = reference or conditions[-1]
+    reference = reference or conditions[0]
+    if reference not in conditions:
+        raise ValueError(f"reference condition {reference!r} is not among {conditions}")
     figures = {"median_fitness": figure_median_fitness(frame, development_end=development_end),
                "trajectories": figure_trajectories(frame)}
     for name, fig in figures.items():
@@ -504,8 +510,9 @@ def voxel_report(condition_dirs, out, development_end=None, reference=None) -> P
     moments.append(("end", last))
 
     def at(condition, generation):
+        """Each run's population best at ``generation`` (or its last generation before it)."""
         g = best[(best.condition == condition) & (best.generation <= generation)]
-        return g[g.generation == g.generation.max()].set_index("seed").best
+        return g.sort_values("generation").groupby("seed").best.last()
 
     lines = [f"# Voxel robots: {', '.join(conditions)}", "",
              f"Best fitness in the population (body lengths), median over runs with its 95 % percentile-bootstrap "
@@ -530,6 +537,11 @@ def voxel_report(condition_dirs, out, development_end=None, reference=None) -> P
         runs = at(c, last)
         lines.append(f"| {c} | {len(runs)} | " + " | ".join(cells)
                      + f" | {int((runs > ROLLING_BODY_LENGTHS).sum())}/{len(runs)} |")
+    short = best.groupby(["condition", "seed"]).generation.max()
+    short = short[short < last]
+    if len(short):
+        lines += ["", f"Runs that stopped before generation {last} (their last generation counts): "
+                  + ", ".join(f"{c} seed {s} at {g}" for (c, s), g in short.items()) + "."]
     lines += ["", "## Figures", ""] + [f"![{name}]({name}.png)\n" for name in figures]
     (out / "report.md").write_text("\n".join(lines))
     best.to_csv(out / "population_best.csv", index=False)

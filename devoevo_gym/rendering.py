@@ -105,7 +105,7 @@ def draw_voxels(centres, sizes, scales, *, width=640, height=400, view_width=0.1
     for i in np.argsort(centres.sum(axis=1)):        # far (small x + y + z) first
         if not finite[i]:
             continue
-        base = np.array(muscle_colour(-scales[i], 0.14))
+        base = np.array(muscle_colour(scales[i], 0.14))
         half = 0.5 * sizes[i]
         for corners, shade in faces.values():
             px, py = to_px(centres[i] + half * np.array(corners))

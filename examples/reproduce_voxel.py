@@ -42,7 +42,7 @@ def main():
     parser.add_argument("--report", default="docs/voxel")
     args = parser.parse_args()
 
-    development = args.development or args.generations // 2
+    development = args.generations // 2 if args.development is None else args.development
     # evo and evo-devo are deterministic and do not develop: survivors keep their fitness
     conditions = {"evo": ("evo", "adult", False),
                   "evo-devo": ("evo-devo", "adult", False),

@@ -164,8 +164,9 @@ def test_pool_workers_stop_when_their_parent_is_killed(tmp_path):
     """SIGKILL of the parent does not reach its pool workers: they must notice
     and stop rather than run on, unattended, in the folders."""
     out = tmp_path / "runs"
-    cmd = [sys.executable, "-m", "agents.cli", "evolve", "--schedule", "adult", "--generations", "100000", "--seeds", "1-2",
-           "--workers", "2", "--population", "1+2", "--episode-time", "12", "--out", str(out), "--quiet"]
+    cmd = [sys.executable, "-m", "agents.cli", "evolve", "--schedule", "adult", "--generations", "100000",
+           "--seeds", "1-2", "--workers", "2", "--population", "1+2", "--episode-time", "12", "--out", str(out),
+           "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     runs = [out / "seed_0001", out / "seed_0002"]
     deadline = time.time() + 120

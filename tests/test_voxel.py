@@ -1,4 +1,6 @@
-"""The passive 3D voxel lattice in the shared engine: shape stability and a soft solid's sag."""
+"""The 3D voxel robot: lattice physics in the shared engine, actuation, genotypes, gait and closed-loop envs."""
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -261,3 +263,34 @@ def test_closed_loop_voxel_vector_env_matches_single_envs(mode):
             assert np.array_equal(vobs[i], obs), (t, i)
             assert vrew[i] == rew and vterm[i] == term and vtrunc[i] == trunc
         done = vterm | vtrunc
+
+
+def test_closed_loop_voxel_rendering_shows_the_commands_and_the_episode_end_is_enforced():
+    env = gym.make(CLOSED, render_mode="rgb_array", frame_skip=2500)      # 2 steps an episode
+    env.reset(seed=0)
+    env.step(np.ones(48, np.float32))
+    grown = env.render()
+    env.step(-np.ones(48, np.float32))
+    shrunk = env.render()
+    assert grown.shape == (400, 640, 3)
+
+    def blue_and_red(frame):
+        f = frame.astype(int)
+        return ((f[..., 2] - f[..., 0]) > 60).mean(), ((f[..., 0] - f[..., 2]) > 60).mean()
+
+    blue, red = blue_and_red(grown)                                         # expanded voxels are blue
+    assert blue > 0.01 and red < blue / 10
+    blue, red = blue_and_red(shrunk)                                        # contracted ones red
+    assert red > 0.01 and blue < red / 10
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(48, np.float32))
+    for bad in (0, 2.5, None, "10"):
+        with pytest.raises(ValueError, match="frame_skip"):
+            gym.make(CLOSED, frame_skip=bad)
+
+
+def test_bad_drag_coefficients():
+    body = voxel.build_body()
+    for bad in (np.full(48, -1.0), np.zeros(47), np.full(48, np.nan)):
+        with pytest.raises(ValueError, match="drag"):
+            dataclasses.replace(body, drag=bad)

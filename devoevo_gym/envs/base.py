@@ -194,7 +194,7 @@ class _ClosedLoopRobot:
         raise NotImplementedError
 
     def _check_frame_skip(self, frame_skip):
-        if isinstance(frame_skip, bool) or int(frame_skip) != frame_skip or int(frame_skip) < 1:
+        if isinstance(frame_skip, bool) or not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
             raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
         return int(frame_skip)
 
@@ -224,6 +224,8 @@ class ClosedLoopEnv(_ClosedLoopRobot, RobotEnv):
     def step(self, action):
         if self.world is None:
             raise RuntimeError("call reset() before step()")
+        if self.state.elapsed[0] >= self.episode_steps:
+            raise RuntimeError("the episode is over: call reset()")
         command = check_action_array(action, self.action_space.shape, type(self).__name__)
         world, state = self.world, self.state
         self._apply_commands(world, command[None])
@@ -246,6 +248,7 @@ class ClosedLoopEnv(_ClosedLoopRobot, RobotEnv):
         return obs, reward, diverged, truncated, info
 
     def render(self):
+        """The current frame; before the first reset, the robot settled at its starting morphology."""
         if self.render_mode is None:
             return None
         world = self.world if self.world is not None else self._settled_world([self.morphology],

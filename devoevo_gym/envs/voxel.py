@@ -35,16 +35,22 @@ def _set_voxels(world: World, sizes, phases):
     world.set_gait(amplitude, phase, offset)
 
 
-def draw_voxel_robot(world: World, lane: int = 0, width: int = 640, height: int = 400) -> np.ndarray:
-    """An RGB frame of one lane: shaded cubes coloured by their actuation."""
-    centres = world.pos[:, :, lane].T
-    sizes = 2 * world.radius[:, lane]
+def draw_voxel_robot(world: World, lane: int = 0, width: int = 640, height: int = 400,
+                     size_factors=None) -> np.ndarray:
+    """An RGB frame of one lane: shaded cubes, scaled and coloured by their actuation.
+
+    :param size_factors: (n_voxels,) each voxel's size without actuation;
+        default: the channel offsets (the gait envs' sizes).
+    """
     offsets = world.ch_offset[:, lane]
+    factors = offsets if size_factors is None else np.asarray(size_factors, dtype=float)
     phase_t = world.omega * max(world.step - 1 - world.actuation_step, 0) * world.dt
     active = world.step > world.actuation_step
     pulse = world.ch_amp[:, lane] * (np.sin(phase_t) * world.ch_cos[:, lane] + np.cos(phase_t) * world.ch_sin[:, lane])
-    scales = np.divide(pulse, offsets, out=np.zeros_like(pulse), where=active & (offsets > 0))
-    return rendering.draw_voxels(centres, sizes * (1 + scales), scales, width=width, height=height)
+    channel = np.clip(offsets + pulse * active, *world.channel_bounds)          # the voxels' current scales
+    scales = np.divide(channel, factors, out=np.ones_like(channel), where=factors > 0) - 1.0
+    return rendering.draw_voxels(world.pos[:, :, lane].T, 2 * world.radius[:, lane] * (1 + scales), scales,
+                                 width=width, height=height)
 
 
 def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> dict:
@@ -85,11 +91,12 @@ class VoxelGaitEnv(RobotEnv):
     """The voxel robot of Kriegman et al. 2018: one step evaluates a whole 10.5 s gait.
 
     ## Description
-    A 4 x 4 x 3 lattice of 1 cm voxels (E = 5 MPa, 1 kg each, as evosoro's density 1e6 kg/m^3 makes them) on a floor with
-    friction 1 (0.5 sliding).  Every voxel pulses at 4 Hz with its own phase
-    (amplitude 0.14, less for voxels below nominal size); voxel sizes are
-    evolved too, mirror-symmetric across the x mid-plane.  The first 0.5 s
-    settle without actuation.  See :mod:`devoevo_gym.robots.voxel` for the
+    A 4 x 4 x 3 lattice of 1 cm voxels (E = 5 MPa; 1 kg each, as evosoro's
+    density of 1e6 kg/m^3 makes them) on a floor with friction 1 (0.5
+    sliding).  Every voxel pulses at 4 Hz with its own phase (amplitude 0.14,
+    less for voxels below nominal size); voxel sizes are evolved too,
+    mirror-symmetric across the x mid-plane.  The first 0.5 s settle without
+    actuation.  See :mod:`devoevo_gym.robots.voxel` for the
     particle-spring approximation of Voxelyze.
 
     ## Action Space
@@ -249,7 +256,7 @@ class _VoxelClosedLoop:
         return np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
 
     def _draw(self, world: World, lane: int) -> np.ndarray:
-        return draw_voxel_robot(world, lane)
+        return draw_voxel_robot(world, lane, size_factors=np.ones(N_VOXELS))    # the commands are the scales
 
 
 class VoxelEnv(_VoxelClosedLoop, ClosedLoopEnv):

@@ -65,6 +65,10 @@ class Body:
             self.radius = np.zeros(len(self.masses))
         if self.drag is None:
             self.drag = np.zeros(len(self.masses))
+        self.drag = np.asarray(self.drag, dtype=float)
+        if self.drag.shape != (len(self.masses),) or not (np.isfinite(self.drag) & (self.drag >= 0)).all():
+            raise ValueError(f"drag must be {len(self.masses)} finite coefficients >= 0, got shape "
+                             f"{self.drag.shape}")
 
     @property
     def dim(self) -> int:
@@ -239,7 +243,8 @@ class World:
         if n_steps <= 0:
             return
         D = self.pos.shape[0]
-        simulate(tuple(self.pos[d] for d in range(D)), tuple(self.vel[d] for d in range(D)), self.inv_mass, self.mass, self.radius, self.mu, self.drag,
+        simulate(tuple(self.pos[d] for d in range(D)), tuple(self.vel[d] for d in range(D)),
+                 self.inv_mass, self.mass, self.radius, self.mu, self.drag,
                  self.spring_a, self.spring_b, self.rest, self.bias_coef, self.gamma,
                  self.soft_mass, self.impulse,
                  self.act_spring, self.act_channel, self.act_rest0, self.act_gain,

@@ -49,9 +49,9 @@ GRAVITY = 9.81
 FRICTION = 1.0               # static; the engine halves it when sliding (0.5, their dynamic value)
 LATTICE = (4, 4, 3)          # voxels along x (forward), y, z (up)
 # A 1 kg voxel on its 5e4 N/m axial springs oscillates at ~36 Hz: 2 ms steps
-# resolve that 14 times a period and the 4 Hz actuation 125 times (0.5 ms
-# changes single gaits' distances, a chaotic contact process, by ~0.3 body
-# lengths on average, not their statistics; benchmarks/engine.py measures).
+# resolve that 14 times a period and the 4 Hz actuation 125 times.  Against
+# 0.25 ms steps, 40 random gaits (a chaotic contact process) moved 0.33 body
+# lengths apart on average (0.12 at 0.5 ms), for a mean |distance| of 0.4-0.5.
 DT = 0.002
 SETTLE_TIME = 0.5
 EPISODE_TIME = 10.5
