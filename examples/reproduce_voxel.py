@@ -13,7 +13,7 @@ survivors), paired seeds across three conditions:
   (the paper: over 2000 of 10 000 generations), parents re-evaluated.
 
 The paper runs 30 seeds x 10 000 generations.  The default here (8 seeds x
-400 generations, development 200) takes about 75 minutes on 2 cores.  Runs
+400 generations, development 200) took 85 minutes on 2 cores here.  Runs
 resume if interrupted; run again once finished to redraw the figures.
 Writes the median fitness with its 95 % bootstrapped CI (20 000 resamples),
 the per-run trajectories split into shuffling (< 30 body lengths) and
