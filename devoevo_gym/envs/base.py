@@ -10,6 +10,7 @@ A robot's closed-loop envs subclass :class:`ClosedLoopEnv` and
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 
 import gymnasium as gym
 import numpy as np
@@ -173,7 +174,7 @@ class ClosedLoopState:
         self.angular_velocity = np.zeros(n)
 
 
-class _ClosedLoopRobot:
+class _ClosedLoopRobot(ABC):
     """The hooks and timing a robot gives its closed-loop envs (documented in the module)."""
 
     dt: float
@@ -181,17 +182,21 @@ class _ClosedLoopRobot:
     episode_steps: int          # physics steps from the drop to the end of the episode
     distance_unit: float = 1.0  # rewards and distances are in metres / this
 
+    @abstractmethod
     def _settled_world(self, morphologies, rngs) -> World:
-        raise NotImplementedError
+        """A World of the robots dropped and settled, one per morphology (rngs: the lanes' RNGs)."""
 
+    @abstractmethod
     def _apply_commands(self, world: World, commands: np.ndarray) -> None:
-        raise NotImplementedError
+        """Hold the actions (n, action size) as the robots' motor channels."""
 
+    @abstractmethod
     def _observe(self, world: World, state: ClosedLoopState) -> np.ndarray:
-        raise NotImplementedError
+        """(n_bodies, obs size) float32 observations."""
 
+    @abstractmethod
     def _draw(self, world: World, lane: int) -> np.ndarray:
-        raise NotImplementedError
+        """An RGB frame of one lane."""
 
     def _check_frame_skip(self, frame_skip):
         if isinstance(frame_skip, bool) or not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
