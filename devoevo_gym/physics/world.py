@@ -149,7 +149,7 @@ class World:
         self.radius = stack(lambda b: b.radius)
         self.mu = stack(lambda b: b.friction)
         # exact decay of v' = -(c / m) v over one step
-        self.drag = stack(lambda b: np.exp(-self.dt * np.asarray(b.drag, float) / b.masses))
+        self.drag = stack(lambda b: np.exp(-self.dt * b.drag / b.masses))
         self.spring_a = np.ascontiguousarray(first.springs[:, 0], dtype=np.int64)
         self.spring_b = np.ascontiguousarray(first.springs[:, 1], dtype=np.int64)
         self.rest = stack(lambda b: b.rest)
