@@ -44,9 +44,10 @@ def main():
 
     development = args.generations // 2 if args.development is None else args.development
     # evo and evo-devo are deterministic and do not develop: survivors keep their fitness
+    devo_evo = "devo-evo" if args.start_mass == 0.25 else f"devo-evo-{args.start_mass:g}"
     conditions = {"evo": ("evo", "adult", False),
                   "evo-devo": ("evo-devo", "adult", False),
-                  "devo-evo": ("evo", f"mass:{args.start_mass}@{development}", True)}
+                  devo_evo: ("evo", f"mass:{args.start_mass}@{development}", True)}
     by_condition = {}
     for name, (encoding, schedule, reevaluate) in conditions.items():
         by_condition[name] = condition_tasks(Path(args.runs) / name, schedule, args.generations,
@@ -59,7 +60,7 @@ def main():
     from agents.analysis import voxel_report
 
     path = voxel_report([Path(args.runs) / name for name in conditions], args.report,
-                        development_end=development, reference="devo-evo")
+                        development_end=development, reference=devo_evo)
     print(f"report: {path}")
 
 

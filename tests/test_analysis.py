@@ -1,5 +1,7 @@
 """Analyses on synthetic records with known answers; the report on a real run; evo-devo growth."""
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -181,3 +183,17 @@ def test_voxel_runs_get_the_voxel_report_and_replay_exactly(tmp_path, capsys):
     recorded = out.split("recorded fitness ")[1].split(" body lengths")[0]
     assert out.split("this replay ")[1].split(" body lengths")[0] == recorded
     assert (tmp_path / "best.gif").stat().st_size > 10_000
+
+
+def test_the_voxel_reproduction_example_runs_end_to_end(tmp_path):
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "reproduce_voxel.py"
+    subprocess.run([sys.executable, str(script), "--seeds", "1-2", "--generations", "2", "--start-mass", "0.1",
+                    "--runs", str(tmp_path / "runs"), "--report", str(tmp_path / "report")],
+                   check=True, capture_output=True)
+    text = (tmp_path / "report" / "report.md").read_text()
+    for condition in ("evo", "evo-devo", "devo-evo-0.1"):
+        assert f"| {condition} | 2 |" in text
+    assert "test of `devo-evo-0.1` against" in text
