@@ -444,12 +444,12 @@ def _median_bands(best: pd.DataFrame, confidence: float, resamples: int, points:
     return bands
 
 
-def figure_median_fitness(frame, confidence: float = 0.95, resamples: int = 20_000, development_end=None,
+def figure_median_fitness(best, confidence: float = 0.95, resamples: int = 20_000, development_end=None,
                           unit: str = "body lengths"):
-    """Median over runs of the population's best fitness, with its bootstrapped CI (Kriegman Fig. 2)."""
+    """Median over runs of the population's best fitness (a :func:`population_best` table),
+    with its bootstrapped CI (Kriegman Fig. 2)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    best = population_best(frame)
     for condition, (x, median, low, high) in _median_bands(best, confidence, resamples).items():
         runs = best[best.condition == condition].seed.nunique()
         line, = ax.plot(x, median, label=f"{condition} ({runs} runs)")
@@ -467,11 +467,10 @@ def figure_median_fitness(frame, confidence: float = 0.95, resamples: int = 20_0
     return fig
 
 
-def figure_trajectories(frame, threshold: float = ROLLING_BODY_LENGTHS, unit: str = "body lengths"):
-    """Every run's best fitness over generations, one panel per condition, coloured by
-    where it ends: shuffling (below ``threshold``) or rolling (above)."""
+def figure_trajectories(best, threshold: float = ROLLING_BODY_LENGTHS, unit: str = "body lengths"):
+    """Every run's best fitness over generations (a :func:`population_best` table), one panel
+    per condition, coloured by where it ends: shuffling (below ``threshold``) or rolling (above)."""
     plt = _plt()
-    best = population_best(frame)
     conditions = list(dict.fromkeys(best.condition))
     fig, axes = plt.subplots(1, len(conditions), figsize=(4.2 * len(conditions), 3.6), sharey=True, squeeze=False)
     for ax, condition in zip(axes[0], conditions):
@@ -495,14 +494,13 @@ def voxel_report(condition_dirs, out, development_end=None, reference=None) -> P
     median best fitness at the end of development and at the end, with 95 % bootstrapped
     CIs, rolling runs, and paired Wilcoxon tests against ``reference`` (default: the first)."""
     out = Path(out)
-    frame = load_records(*condition_dirs)
-    best = population_best(frame)
+    best = population_best(load_records(*condition_dirs))
     conditions = list(dict.fromkeys(best.condition))
     reference = reference or conditions[0]
     if reference not in conditions:
         raise ValueError(f"reference condition {reference!r} is not among {conditions}")
-    figures = {"median_fitness": figure_median_fitness(frame, development_end=development_end),
-               "trajectories": figure_trajectories(frame)}
+    figures = {"median_fitness": figure_median_fitness(best, development_end=development_end),
+               "trajectories": figure_trajectories(best)}
     for name, fig in figures.items():
         _save(fig, out, name)
     last = int(best.generation.max())

@@ -13,7 +13,7 @@ survivors), paired seeds across three conditions:
   (the paper: over 2000 of 10 000 generations), parents re-evaluated.
 
 The paper runs 30 seeds x 10 000 generations.  The default here (8 seeds x
-400 generations, development 200) took 85 minutes on 2 cores here.  Runs
+400 generations, development 200) took 85 minutes on this project's 2-core machine.  Runs
 resume if interrupted; run again once finished to redraw the figures.
 Writes the median fitness with its 95 % bootstrapped CI (20 000 resamples),
 the per-run trajectories split into shuffling (< 30 body lengths) and
@@ -23,6 +23,7 @@ rolling (> 30), and report.md to docs/voxel/.
 import argparse
 from pathlib import Path
 
+from agents.analysis import voxel_report
 from agents.cli import condition_tasks, parse_seeds
 from agents.executors import run_many
 
@@ -57,8 +58,6 @@ def main():
     # seed by seed, so that a run cut short still holds paired seeds
     tasks = [task for seed_tasks in zip(*by_condition.values()) for task in seed_tasks]
     run_many(tasks, executor=args.executor, workers=args.workers)
-    from agents.analysis import voxel_report
-
     path = voxel_report([Path(args.runs) / name for name in conditions], args.report,
                         development_end=development, reference=devo_evo)
     print(f"report: {path}")
