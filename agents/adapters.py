@@ -9,7 +9,7 @@ and passes back ``-fitness`` as the loss.
 Third-party optimisers keep their own state, usually not serialisable without
 pickle, so the adapter checkpoints like :class:`agents.cma_es.CMAES`: it
 stores the fitness history and, on resume, rebuilds the optimiser from its
-factory and replays the history.  That is exact whenever the optimiser is
+factory and replays the history (:class:`agents.base.HistoryReplay`).  That is exact whenever the optimiser is
 deterministic given its seed (nevergrad is, with a seeded parametrization).
 """
 
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.base import Optimizer
+from agents.base import HistoryReplay, Optimizer
 
 
 def _candidate_array(candidate) -> np.ndarray:
@@ -26,7 +26,7 @@ def _candidate_array(candidate) -> np.ndarray:
     return np.asarray(value, dtype=np.float64).reshape(-1)
 
 
-class AskTellAdapter(Optimizer):
+class AskTellAdapter(HistoryReplay, Optimizer):
     """Make a one-candidate-at-a-time ask/tell optimiser (minimising) one of ours.
 
     :param factory: ``factory(dim, seed) -> optimiser`` builds the third-party object.
@@ -42,18 +42,24 @@ class AskTellAdapter(Optimizer):
         self.factory = factory
         self.population = int(population)
         self._history: list[list[float]] = []
-        self.next_id = 0
         self._inner = factory(self.dim, self.seed)
         self._pending = None
+
+    def _rebuild(self, state):
+        self._inner = self.factory(self.dim, self.seed)
+        self._pending = None
+
+    @property
+    def evaluations_per_generation(self) -> int:
+        return self.population
 
     def ask(self) -> np.ndarray:
         self._pending = [self._inner.ask() for _ in range(self.population)]
         genotypes = np.stack([_candidate_array(c) for c in self._pending])
         if genotypes.shape[1] != self.dim:
             raise ValueError(f"the wrapped optimiser returned {genotypes.shape[1]} genes, expected {self.dim}")
-        self.member_ids = np.arange(self.next_id, self.next_id + self.population, dtype=np.int64)
+        self.member_ids = self._new_ids(self.population)
         self.parent_ids = np.full(self.population, -1, dtype=np.int64)
-        self.next_id += self.population
         return np.clip(genotypes, 0.0, 1.0)
 
     def tell(self, genotypes, fitness) -> None:
@@ -62,22 +68,14 @@ class AskTellAdapter(Optimizer):
             raise ValueError("tell: pass back the genotypes of the last ask()")
         for candidate, f in zip(self._pending, fitness):
             self._inner.tell(candidate, float(-f))
-        self._history.append(fitness.tolist())
+        self._record(fitness)
         self._pending = None
+        self._update_best(genotypes, fitness)
 
     def state_dict(self) -> dict:
         state = super().state_dict()
-        state.update(population=self.population, history=self._history)
+        state["population"] = self.population
         return state
-
-    def load_state_dict(self, state: dict) -> None:
-        self._inner = self.factory(self.dim, self.seed)
-        self.next_id = 0
-        for fitness in state["history"]:
-            genotypes = self.ask()
-            self.tell(genotypes, fitness)
-        self._history = [list(f) for f in state["history"]]
-        super().load_state_dict(state)
 
 
 def _nevergrad_factory(optimizer_name: str, budget: int):

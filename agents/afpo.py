@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.base import Optimizer
+from agents.base import Optimizer, parse_size
 
 
 def pareto_levels(fitness: np.ndarray, age: np.ndarray) -> np.ndarray:
@@ -53,6 +53,7 @@ class AFPO(Optimizer):
     """
 
     name = "afpo"
+    gene_groups_parameter = "rate_groups"
 
     def __init__(self, dim: int, seed: int = 0, population: int = 30, rate_groups=None, sigma: float = 0.5,
                  reevaluate: bool = True):
@@ -68,15 +69,22 @@ class AFPO(Optimizer):
         self.min_rate = 1.0 / self.n_groups
         self.sigma = float(sigma)
         self.reevaluate = bool(reevaluate)
-        self.next_id = 0
         # the survivors (None before the first tell)
         self.genotypes = self.rates = self.ages = self.ids = self.parents = self.fitness = None
         self._asked = None
 
-    def _ids(self, n):
-        ids = np.arange(self.next_id, self.next_id + n, dtype=np.int64)
-        self.next_id += n
-        return ids
+    @classmethod
+    def parse_population(cls, text) -> dict:
+        """``--population N``: the survivors (default 30, as Kriegman et al.)."""
+        if text is None:
+            return {"population": 30}
+        return {"population": parse_size(text, "afpo", "the number of survivors N (Kriegman et al.: 30; "
+                                                  "a generation then evaluates 2N + 1)")}
+
+    @property
+    def evaluations_per_generation(self) -> int:
+        """Survivors (when re-evaluated), their clones and one newcomer."""
+        return (2 if self.reevaluate else 1) * self.population + 1
 
     def _random(self, n):
         return self.rng.random((n, self.dim)), np.full((n, self.n_groups), self.min_rate)
@@ -95,7 +103,7 @@ class AFPO(Optimizer):
         if self.genotypes is None:
             g, r = self._random(self.population)
             pool = dict(genotypes=g, rates=r, ages=np.zeros(self.population, np.int64),
-                        ids=self._ids(self.population), parents=np.full(self.population, -1, np.int64))
+                        ids=self._new_ids(self.population), parents=np.full(self.population, -1, np.int64))
             survivors = 0
         else:
             clones = [self._mutate(g, r) for g, r in zip(self.genotypes, self.rates)]
@@ -104,7 +112,7 @@ class AFPO(Optimizer):
             pool = dict(genotypes=np.concatenate([self.genotypes, [c[0] for c in clones], newcomer_g]),
                         rates=np.concatenate([self.rates, [c[1] for c in clones], newcomer_r]),
                         ages=np.concatenate([self.ages, self.ages, [0]]),
-                        ids=np.concatenate([self.ids, self._ids(n + 1)]),
+                        ids=np.concatenate([self.ids, self._new_ids(n + 1)]),
                         parents=np.concatenate([self.ids, self.ids, [-1]]))
             survivors = n
         self._asked = (pool, survivors)
@@ -126,10 +134,11 @@ class AFPO(Optimizer):
         self.ages = pool["ages"][keep] + 1
         self.ids, self.parents, self.fitness = pool["ids"][keep], pool["parents"][keep], fitness[keep]
         self._asked = None
+        self._update_best(pool["genotypes"], fitness, pool["ids"])
 
     def state_dict(self) -> dict:
         state = super().state_dict()
-        state.update(next_id=self.next_id, population=self.population)
+        state.update(population=self.population)
         for name in ("genotypes", "rates", "ages", "ids", "parents", "fitness"):
             value = getattr(self, name)
             state[name] = None if value is None else value.tolist()
@@ -137,7 +146,6 @@ class AFPO(Optimizer):
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
-        self.next_id = int(state["next_id"])
         for name, dtype in (("genotypes", float), ("rates", float), ("ages", np.int64), ("ids", np.int64),
                             ("parents", np.int64), ("fitness", float)):
             value = state[name]

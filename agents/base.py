@@ -12,13 +12,31 @@ arrays) identify the asked members and their parents (-1 for a member with
 none), so genealogies can be recorded.  An optimiser owns its
 ``numpy.random.Generator``; ``state_dict()`` returns a JSON-serialisable dict
 (no pickle) that ``load_state_dict`` restores exactly, including the RNG.
+
+As in pycma, ``stop()`` returns the termination conditions that hold (an
+empty dict, falsy, while the optimiser wants to go on; the runner ends a run
+early when it is not empty) and ``best`` the best member told so far.
+
+An optimiser also owns the meaning of the command line's ``--population``:
+the class method :meth:`Optimizer.parse_population` turns that text into
+constructor arguments, or refuses it with a ``ValueError``; and
+``evaluations_per_generation`` says what a generation costs.
 """
 
 from __future__ import annotations
 
 import abc
+import inspect
+from typing import NamedTuple
 
 import numpy as np
+
+
+class Best(NamedTuple):
+    """The best member told so far: its genotype, its fitness, its member id."""
+    genotype: np.ndarray
+    fitness: float
+    member: int
 
 
 class Optimizer(abc.ABC):
@@ -26,9 +44,17 @@ class Optimizer(abc.ABC):
 
     :param dim: number of genes.
     :param seed: seed of the optimiser's own RNG.
+
+    Subclasses number their members with :meth:`_new_ids` (the counter is
+    checkpointed here) and call :meth:`_update_best` at the end of ``tell``.
     """
 
     name = "optimizer"
+
+    #: The constructor parameter that takes the env's gene groups (genes that
+    #: belong together, e.g. one group per voxel for the voxel robot), or None
+    #: if the optimiser has no use for them.
+    gene_groups_parameter: str | None = None
 
     def __init__(self, dim: int, seed: int = 0):
         if int(dim) < 1:
@@ -38,6 +64,10 @@ class Optimizer(abc.ABC):
         self.rng = np.random.default_rng(self.seed)
         self.member_ids = np.zeros(0, dtype=np.int64)
         self.parent_ids = np.zeros(0, dtype=np.int64)
+        self.next_id = 0
+        self._best: Best | None = None
+
+    # --- the protocol -----------------------------------------------------------
 
     @abc.abstractmethod
     def ask(self) -> np.ndarray:
@@ -47,15 +77,79 @@ class Optimizer(abc.ABC):
     def tell(self, genotypes: np.ndarray, fitness: np.ndarray) -> None:
         """Report the fitness (higher is better) of the genotypes just asked."""
 
+    def stop(self) -> dict:
+        """The termination conditions that hold, as ``{name: value}`` (pycma's ``stop()``);
+        empty (falsy) while the optimiser wants to go on.  This one never stops."""
+        return {}
+
+    @property
+    def best(self) -> Best | None:
+        """The best member told so far (one evaluation of it: under motor noise or
+        development, a lucky one), or None before the first ``tell``."""
+        return self._best
+
+    @property
+    def evaluations_per_generation(self) -> int:
+        """Evaluations a generation costs once the run is under way.  This default
+        is the size of the last ``ask``; optimisers whose first generation differs
+        say so."""
+        return len(self.member_ids)
+
+    @classmethod
+    def parse_population(cls, text) -> dict:
+        """Constructor arguments for the command line's ``--population TEXT`` (None: not given).
+
+        This default passes ``population=N`` to optimisers whose constructor takes
+        a ``population`` and refuses anything else; override it to give the text
+        another meaning.
+        """
+        if text is None:
+            return {}
+        takes = "population" in inspect.signature(cls.__init__).parameters
+        if not takes:
+            raise ValueError(f"{cls.__name__} takes no --population (it has no population parameter); "
+                             f"leave --population out")
+        return {"population": parse_size(text, cls.__name__, "a population size N >= 1")}
+
+    # --- checkpoints ----------------------------------------------------------------
+
     def state_dict(self) -> dict:
         """A JSON-serialisable snapshot, including the RNG state."""
+        best = None if self._best is None else {"genotype": self._best.genotype.tolist(),
+                                                "fitness": self._best.fitness, "member": self._best.member}
         return {"rng": self.rng.bit_generator.state,
-                "member_ids": self.member_ids.tolist(), "parent_ids": self.parent_ids.tolist()}
+                "member_ids": self.member_ids.tolist(), "parent_ids": self.parent_ids.tolist(),
+                "next_id": self.next_id, "best": best}
 
     def load_state_dict(self, state: dict) -> None:
         self.rng.bit_generator.state = state["rng"]
         self.member_ids = np.asarray(state["member_ids"], dtype=np.int64)
         self.parent_ids = np.asarray(state["parent_ids"], dtype=np.int64)
+        if "next_id" in state:          # checkpoints of optimisers that replay their history may lack it
+            self.next_id = int(state["next_id"])
+        if "best" in state:             # absent from checkpoints written before it existed
+            best = state["best"]
+            self._best = None if best is None else Best(np.asarray(best["genotype"], dtype=np.float64),
+                                                        float(best["fitness"]), int(best["member"]))
+
+    # --- helpers for subclasses -------------------------------------------------------
+
+    def _new_ids(self, n: int) -> np.ndarray:
+        """``n`` fresh member ids."""
+        ids = np.arange(self.next_id, self.next_id + n, dtype=np.int64)
+        self.next_id += n
+        return ids
+
+    def _update_best(self, genotypes, fitness, member_ids=None) -> None:
+        """Keep the best of the told members (the first of equals)."""
+        fitness = np.asarray(fitness, dtype=np.float64).reshape(-1)
+        if len(fitness) == 0:
+            return
+        i = int(np.argmax(fitness))
+        if self._best is None or fitness[i] > self._best.fitness:
+            ids = self.member_ids if member_ids is None else member_ids
+            member = int(ids[i]) if len(ids) == len(fitness) else -1
+            self._best = Best(np.array(genotypes[i], dtype=np.float64), float(fitness[i]), member)
 
     def _check_tell(self, genotypes, fitness):
         genotypes = np.asarray(genotypes, dtype=np.float64)
@@ -67,6 +161,45 @@ class Optimizer(abc.ABC):
         if np.isnan(fitness).any():
             raise ValueError("tell: fitness contains NaN")
         return genotypes, fitness
+
+
+class HistoryReplay:
+    """Checkpoints for optimisers that wrap a third-party one whose state is not
+    serialisable without pickle (pycma, nevergrad).
+
+    ``state_dict`` stores the fitness told each generation; ``load_state_dict``
+    builds a fresh inner optimiser (:meth:`_rebuild`) and replays the history
+    through ``ask``/``tell``, which is exact whenever the inner optimiser is
+    deterministic given its seed.  Subclasses call :meth:`_record` in ``tell``.
+    Put it before :class:`Optimizer` among the bases.
+    """
+
+    def _rebuild(self, state: dict) -> None:
+        """Make a fresh inner optimiser from the constructor's settings (and ``state``'s)."""
+        raise NotImplementedError
+
+    def _record(self, fitness) -> None:
+        self._history.append(np.asarray(fitness, dtype=np.float64).tolist())
+
+    def state_dict(self) -> dict:
+        state = super().state_dict()
+        state["history"] = [list(f) for f in self._history]
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        self._rebuild(state)
+        self._history, self.next_id, self._best = [], 0, None
+        for fitness in state["history"]:
+            self.tell(self.ask(), fitness)
+        super().load_state_dict(state)
+
+
+def parse_size(text, who: str, expected: str, minimum: int = 1) -> int:
+    """An integer >= ``minimum`` from ``--population`` text, or a ValueError naming ``who``."""
+    value = str(text).strip()
+    if not value.isdigit() or int(value) < minimum:
+        raise ValueError(f"{who} takes --population as {expected}, got {text!r}")
+    return int(value)
 
 
 def mirror(x: np.ndarray) -> np.ndarray:

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import cma
 import numpy as np
 
-from agents.base import Optimizer
+from agents.base import HistoryReplay, Optimizer, parse_size
+from agents.mu_lambda import parse_mu_lambda
 
 
 class _IsolatedGlobalRNG:
@@ -25,7 +27,7 @@ class _IsolatedGlobalRNG:
         np.random.set_state(self._saved)
 
 
-class CMAES(Optimizer):
+class CMAES(HistoryReplay, Optimizer):
     """CMA-ES (Hansen) on the normalised genotype, bounds [0, 1], maximising.
 
     pycma minimises and seeds numpy's global RNG; this wrapper negates the
@@ -38,14 +40,14 @@ class CMAES(Optimizer):
     :param sigma0: initial step size in normalised units.
     :param popsize: population size (pycma's default 4 + 3 ln(dim) if None).
     :param x0: initial mean (default: uniform random, from ``seed``).
+
+    ``stop()`` is pycma's, ``best`` the best member told (in [0, 1], as evaluated).
     """
 
     name = "cma"
 
     def __init__(self, dim: int = 24, seed: int = 0, sigma0: float = 0.25, popsize: int | None = None,
                  x0=None):
-        import cma  # noqa: F401  (fail early if missing)
-
         super().__init__(dim, seed)
         if not sigma0 > 0:
             raise ValueError(f"sigma0 must be > 0, got {sigma0}")
@@ -53,12 +55,20 @@ class CMAES(Optimizer):
         self.popsize = None if popsize is None else int(popsize)
         self.x0 = (self.rng.random(self.dim) if x0 is None else np.asarray(x0, dtype=float)).tolist()
         self._history: list[list[float]] = []
-        self.next_id = 0
         self._build()
 
-    def _build(self):
-        import cma
+    @classmethod
+    def parse_population(cls, text) -> dict:
+        """``--population N`` (>= 2), or PARENTS+CHILDREN for the same budget as the paper's ES
+        (5+15 -> 20); default 20."""
+        if text is None:
+            return {"popsize": 20}
+        if "+" in str(text):
+            return {"popsize": sum(parse_mu_lambda(text).values())}
+        return {"popsize": parse_size(text, "cma", "a population size N >= 2 (or PARENTS+CHILDREN such as "
+                                                 "5+15 for the same budget)", minimum=2)}
 
+    def _build(self):
         # pycma treats seed 0 as "seed from the clock": derive a positive one
         cma_seed = int(np.random.SeedSequence(self.seed).generate_state(1, np.uint32)[0]) or 1
         self._global = _IsolatedGlobalRNG(cma_seed)
@@ -69,9 +79,22 @@ class CMAES(Optimizer):
             self.es = cma.CMAEvolutionStrategy(self.x0, self.sigma0, options)
         self._asked = None
 
+    def _rebuild(self, state):
+        self.x0, self.sigma0, self.popsize = state["x0"], state["sigma0"], state["popsize"]
+        self._build()
+
     @property
     def population_size(self) -> int:
         return int(self.es.popsize)
+
+    @property
+    def evaluations_per_generation(self) -> int:
+        return self.population_size
+
+    def stop(self) -> dict:
+        """pycma's termination conditions (tolfun, tolx, stagnation, ...) that hold."""
+        with self._global:
+            return dict(self.es.stop())
 
     def ask(self) -> np.ndarray:
         with self._global:
@@ -79,9 +102,8 @@ class CMAES(Optimizer):
         self._asked = solutions
         genotypes = np.clip(np.asarray(solutions, dtype=np.float64), 0.0, 1.0)
         n = len(genotypes)
-        self.member_ids = np.arange(self.next_id, self.next_id + n, dtype=np.int64)
+        self.member_ids = self._new_ids(n)
         self.parent_ids = np.full(n, -1, dtype=np.int64)      # CMA-ES samples, it does not breed
-        self.next_id += n
         return genotypes
 
     def tell(self, genotypes, fitness) -> None:
@@ -90,23 +112,11 @@ class CMAES(Optimizer):
             raise ValueError("tell: pass back the genotypes of the last ask()")
         with self._global:
             self.es.tell(self._asked, (-fitness).tolist())
-        self._history.append(fitness.tolist())
+        self._record(fitness)
         self._asked = None
+        self._update_best(genotypes, fitness)
 
     def state_dict(self) -> dict:
         state = super().state_dict()
-        state.update(x0=self.x0, sigma0=self.sigma0, popsize=self.popsize, history=self._history)
+        state.update(x0=self.x0, sigma0=self.sigma0, popsize=self.popsize)
         return state
-
-    def load_state_dict(self, state: dict) -> None:
-        super().load_state_dict(state)
-        self.x0, self.sigma0, self.popsize = state["x0"], state["sigma0"], state["popsize"]
-        self._build()
-        self.next_id = 0
-        for fitness in state["history"]:
-            self.ask()
-            with self._global:
-                self.es.tell(self._asked, [-f for f in fitness])
-            self._asked = None
-        self._history = [list(f) for f in state["history"]]
-        super().load_state_dict(state)

@@ -8,6 +8,20 @@ import numpy as np
 
 from agents.base import Optimizer, mirror
 
+DEFAULT_POPULATION = "5+15"      # the paper's
+
+
+def parse_mu_lambda(text) -> dict:
+    """``"5+15"`` -> ``{"mu": 5, "lam": 15}`` (parents + children)."""
+    parts = str(text).split("+")
+    try:
+        mu, lam = (int(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"mu-lambda takes --population as PARENTS+CHILDREN such as 5+15, got {text!r}") from None
+    if mu < 1 or lam < 1:
+        raise ValueError(f"population needs at least 1 parent and 1 child, got {text!r}")
+    return {"mu": mu, "lam": lam}
+
 
 class MuLambdaES(Optimizer):
     """(mu + lambda) ES of Benureau & Tani, on normalised genotypes.
@@ -40,17 +54,20 @@ class MuLambdaES(Optimizer):
         self.sigma = math.sqrt(variance)
         self.parents = None          # (mu, dim) genotypes, best first
         self.parent_member_ids = None
-        self.next_id = 0
         self._asked = None
+
+    @classmethod
+    def parse_population(cls, text) -> dict:
+        """``--population PARENTS+CHILDREN`` (default 5+15)."""
+        return parse_mu_lambda(DEFAULT_POPULATION if text is None else text)
 
     @property
     def population_size(self) -> int:
         return self.mu + self.lam
 
-    def _new_ids(self, n):
-        ids = np.arange(self.next_id, self.next_id + n, dtype=np.int64)
-        self.next_id += n
-        return ids
+    @property
+    def evaluations_per_generation(self) -> int:
+        return self.population_size
 
     def mutate(self, parent: np.ndarray) -> np.ndarray:
         child = parent.copy()
@@ -81,10 +98,11 @@ class MuLambdaES(Optimizer):
         self.parents = genotypes[order].copy()
         self.parent_member_ids = self.member_ids[order].copy()
         self._asked = None
+        self._update_best(genotypes, fitness)
 
     def state_dict(self) -> dict:
         state = super().state_dict()
-        state.update(mu=self.mu, lam=self.lam, next_id=self.next_id,
+        state.update(mu=self.mu, lam=self.lam,
                      parents=None if self.parents is None else self.parents.tolist(),
                      parent_member_ids=None if self.parent_member_ids is None else self.parent_member_ids.tolist())
         return state
@@ -94,7 +112,6 @@ class MuLambdaES(Optimizer):
             raise ValueError(f"checkpoint is for mu={state['mu']}, lambda={state['lam']}, "
                              f"not {self.mu}+{self.lam}")
         super().load_state_dict(state)
-        self.next_id = int(state["next_id"])
         self.parents = None if state["parents"] is None else np.asarray(state["parents"], dtype=np.float64)
         ids = state["parent_member_ids"]
         self.parent_member_ids = None if ids is None else np.asarray(ids, dtype=np.int64)

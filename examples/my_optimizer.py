@@ -1,20 +1,22 @@
 """Bring your own optimiser: an OpenAI-style evolution strategy in 30 lines.
 
-Plug it into the runner (records, resume, executors, reports come for free):
+Plug it into the runner (records, resume, executors, reports come for free),
+as a file or as a module importable from the working directory:
 
-    devoevo evolve --optimizer examples.my_optimizer:OpenAIES --schedule muscle:0.5@200 \\
+    devoevo evolve --optimizer examples/my_optimizer.py:OpenAIES --schedule muscle:0.5@200 \\
                    --generations 400 --seeds 1-5 --out runs/openai-es
+    devoevo evolve --optimizer examples.my_optimizer:OpenAIES ...      # from the repository root
 
-(run from the repository root so that ``examples`` is importable, or put the
-file anywhere on ``PYTHONPATH``).  The protocol: ``ask() -> (n, dim)`` array
-in [0, 1], ``tell(genotypes, fitness)`` with fitness to **maximise**,
-``member_ids``/``parent_ids`` after ``ask``, and a JSON-serialisable
-``state_dict``/``load_state_dict`` that includes the RNG state.
+The protocol (``agents.base.Optimizer``): ``ask() -> (n, dim)`` array in
+[0, 1], ``tell(genotypes, fitness)`` with fitness to **maximise**,
+``member_ids``/``parent_ids`` after ``ask`` (``_new_ids`` numbers members), and
+a JSON-serialisable ``state_dict``/``load_state_dict`` that includes the RNG
+state.  ``parse_population`` says what ``--population`` means for it.
 """
 
 import numpy as np
 
-from agents.base import Optimizer, mirror
+from agents.base import Optimizer, mirror, parse_size
 
 
 class OpenAIES(Optimizer):
@@ -24,25 +26,31 @@ class OpenAIES(Optimizer):
         super().__init__(dim, seed)
         self.pairs, self.sigma, self.learning_rate = pairs, sigma, learning_rate
         self.mean = self.rng.random(dim)
-        self.generation = 0
+
+    @classmethod
+    def parse_population(cls, text):
+        """``--population N``: N / 2 antithetic pairs (default 20 evaluations)."""
+        n = 20 if text is None else parse_size(text, "OpenAIES", "an even size N >= 2", 2)
+        if n % 2:
+            raise ValueError(f"OpenAIES takes --population as an even size N >= 2, got {text!r}")
+        return {} if text is None else {"pairs": n // 2}
 
     def ask(self):
         self.noise = self.rng.standard_normal((self.pairs, self.dim))
         population = np.concatenate([self.mean + self.sigma * self.noise, self.mean - self.sigma * self.noise])
-        n = len(population)
-        self.member_ids = np.arange(n, dtype=np.int64) + n * self.generation
-        self.parent_ids = np.full(n, -1, dtype=np.int64)
+        self.member_ids = self._new_ids(len(population))
+        self.parent_ids = np.full(len(population), -1, dtype=np.int64)
         return mirror(population)
 
     def tell(self, genotypes, fitness):
         ranks = np.argsort(np.argsort(fitness)) / (len(fitness) - 1) - 0.5     # in [-0.5, 0.5]
         gradient = (ranks[: self.pairs] - ranks[self.pairs:]) @ self.noise / (self.pairs * self.sigma)
         self.mean = mirror(self.mean + self.learning_rate * gradient)
-        self.generation += 1
+        self._update_best(genotypes, fitness)
 
     def state_dict(self):
-        return dict(super().state_dict(), mean=self.mean.tolist(), generation=self.generation)
+        return dict(super().state_dict(), mean=self.mean.tolist())
 
     def load_state_dict(self, state):
         super().load_state_dict(state)
-        self.mean, self.generation = np.array(state["mean"]), state["generation"]
+        self.mean = np.array(state["mean"])
