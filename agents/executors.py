@@ -39,39 +39,47 @@ def _run_task(config_dict: dict, run_dir: str) -> str:
 
 
 class _Progress:
-    """A tqdm bar over all generations of all runs, fed by the run folders."""
+    """A tqdm bar over all generations of all runs, fed by the run folders.
 
-    def __init__(self, tasks, quiet: bool, population: int):
+    The rate in evaluations/s counts each run's generations since the bar
+    started at what its optimiser says a generation costs (in ``_progress.json``).
+    """
+
+    def __init__(self, tasks, quiet: bool):
         self.tasks = tasks
-        self.population = population
         self.start = time.perf_counter()
         self.bar = None
-        self.initial, _ = self._read()
+        self.initial_generations = [self._state(c, d)[0] for c, d in tasks]
+        self.initial = sum(self.initial_generations)
         if not quiet:
             from tqdm.auto import tqdm
 
             self.bar = tqdm(total=sum(c.generations for c, _ in tasks), initial=self.initial, unit="gen",
                             dynamic_ncols=True, desc="evolve", smoothing=0.1)
 
-    def _read(self):
-        """Generations done over all runs, and the latest best fitness of each run."""
-        done, best = 0, []
-        for config, run_dir in self.tasks:
-            try:
-                state = run_state(run_dir)
-            except Exception:  # noqa: BLE001  (a folder being written: counted next time)
-                continue
-            done += min(state["generation"], config.generations)
-            if state["best_fitness"] is not None:
-                best.append(state["best_fitness"])
-        return done, best
+    @staticmethod
+    def _state(config, run_dir):
+        """(generations done, best fitness or None, evaluations per generation or None) of a run."""
+        try:
+            state = run_state(run_dir)
+        except Exception:  # noqa: BLE001  (a folder being written: counted next time)
+            return 0, None, None
+        # a run its optimiser stopped early counts as all its generations
+        done = config.generations if state["stopped"] else min(state["generation"], config.generations)
+        return done, state["best_fitness"], state["evaluations_per_generation"]
 
     def update(self, runs_done: int):
         if self.bar is None:
             return
-        done, best = self._read()
+        done, best, evaluations = 0, [], 0
+        for (config, run_dir), initial in zip(self.tasks, self.initial_generations):
+            generations, fitness, per_generation = self._state(config, run_dir)
+            done += generations
+            if fitness is not None:
+                best.append(fitness)
+            evaluations += max(generations - initial, 0) * (per_generation or 0)
         elapsed = time.perf_counter() - self.start
-        rate = (done - self.initial) * self.population / elapsed if elapsed > 0 else 0.0
+        rate = evaluations / elapsed if elapsed > 0 else 0.0
         self.bar.n = done
         self.bar.set_postfix_str(f"runs {runs_done}/{len(self.tasks)}, best {max(best) if best else float('nan'):.1f}, "
                                  f"{rate:.0f} evals/s")
@@ -81,14 +89,6 @@ class _Progress:
         self.update(runs_done)
         if self.bar is not None:
             self.bar.close()
-
-
-def _population(config: RunConfig) -> int:
-    """Evaluations per generation, for the progress bar's rate."""
-    kw = config.optimizer_kwargs
-    if config.optimizer == "afpo":
-        return 2 * int(kw.get("population", 30)) + 1        # survivors, their clones, a newcomer
-    return int(kw.get("mu", 0) + kw.get("lam", 0)) or int(kw.get("popsize") or kw.get("population") or 20)
 
 
 def run_many(tasks, executor: str = "local", workers: int = 1, address: str | None = None,
@@ -114,7 +114,7 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
                 failures.append((run_dir, exc))
         else:
             pending.append((config, run_dir))
-    progress = _Progress(tasks, quiet, _population(tasks[0][0]) if tasks else 0)
+    progress = _Progress(tasks, quiet)
     done = len(tasks) - len(pending) - len(failures)
     try:
         if executor == "local" and workers == 1:

@@ -7,6 +7,10 @@ call, tell, record.  Records and checkpoints go to the run folder (see
 from the last checkpoint and produces records identical to an uninterrupted
 run.
 
+The optimiser may end a run early: when its ``stop()`` (pycma's convention)
+returns termination conditions, the run is checkpointed there, the
+conditions are stored in the checkpoint, and the run counts as done.
+
 Seeding (paired experiments as in the paper): the optimiser of run ``r`` is
 seeded with ``r``, so every condition starts from the same initial
 population; the motor noise of generation ``g`` comes from
@@ -18,9 +22,9 @@ from __future__ import annotations
 
 import dataclasses
 import fcntl
-import importlib
 import json
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,6 +34,7 @@ import numpy as np
 import devoevo_gym
 from agents import records
 from agents.base import Optimizer
+from agents.plugins import load_attribute, resolve_env_id
 from devoevo_gym.development import parse_schedule
 from devoevo_gym.wrappers import MorphologyScheduleVector
 
@@ -39,33 +44,26 @@ PROGRESS_EVERY_S = 1.0
 def optimizer_registry() -> dict:
     """Built-in optimisers by name."""
     from agents.afpo import AFPO
+    from agents.cma_es import CMAES
     from agents.mu_lambda import MuLambdaES
 
-    registry = {"mu-lambda": MuLambdaES, "afpo": AFPO}
-    try:
-        from agents.cma_es import CMAES
-        registry["cma"] = CMAES
-    except ImportError:
-        pass
-    return registry
+    return {"mu-lambda": MuLambdaES, "afpo": AFPO, "cma": CMAES}
 
 
-def resolve_optimizer(name: str):
-    """A built-in name (``mu-lambda``) or ``module:Class`` for your own optimiser."""
+def resolve_optimizer(name: str) -> type[Optimizer]:
+    """A built-in name (``mu-lambda``), ``module:Class`` (importable, or in the working
+    directory) or ``path/to/file.py:Class`` for your own optimiser."""
     registry = optimizer_registry()
     if name in registry:
         return registry[name]
-    if ":" in name:
-        module_name, _, attr = name.partition(":")
-        try:
-            module = importlib.import_module(module_name)
-        except ImportError as exc:
-            raise ValueError(f"cannot import optimiser module {module_name!r}: {exc}") from None
-        try:
-            return getattr(module, attr)
-        except AttributeError:
-            raise ValueError(f"module {module_name!r} has no {attr!r}") from None
-    raise ValueError(f"unknown optimizer {name!r}; use one of {sorted(registry)} or module:Class")
+    if ":" not in str(name):
+        raise ValueError(f"unknown optimizer {name!r}; use one of {', '.join(registry)}, module:Class "
+                         f"or path/to/file.py:Class")
+    cls = load_attribute(name, "optimiser")
+    if not (isinstance(cls, type) and issubclass(cls, Optimizer)):
+        raise ValueError(f"optimiser {name!r} is not a subclass of agents.base.Optimizer "
+                         f"(the ask/tell protocol), but {cls!r}")
+    return cls
 
 
 def parse_population(text) -> dict:
@@ -89,9 +87,10 @@ class RunConfig:
     :param seed: the run's seed (paired across conditions).
     :param generations: generations to run.
     :param schedule: developmental schedule, compact string form.
-    :param optimizer: built-in name or ``module:Class``.
+    :param optimizer: built-in name, ``module:Class`` or ``path/to/file.py:Class``.
     :param optimizer_kwargs: passed to the optimiser (e.g. ``{"mu": 5, "lam": 15}``).
-    :param env_id: a gait environment (one step = one episode per member).
+    :param env_id: a gait environment (one step = one episode per member); ``module:ID`` or
+        ``path/to/file.py:ID`` imports the module that registers it first.
     :param env_kwargs: passed to ``gym.make_vec``.
     :param checkpoint_every: generations between checkpoints (records are
         written with each checkpoint; a kill loses at most this many).
@@ -154,7 +153,7 @@ class Evaluator:
 
     def _env(self, n: int):
         if n not in self._envs:
-            vec = gym.make_vec(self.config.env_id, num_envs=n, **self.config.env_kwargs)
+            vec = gym.make_vec(resolve_env_id(self.config.env_id), num_envs=n, **self.config.env_kwargs)
             self._envs[n] = MorphologyScheduleVector(vec, self.schedule)
         return self._envs[n]
 
@@ -182,7 +181,8 @@ def run_evolution(config: RunConfig, run_dir, on_generation=None) -> Path:
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    lock = _lock(run_dir)          # held until this process ends, however it ends
+    # held until the run returns; if the process dies, the kernel releases it with the file
+    lock = _lock(run_dir)
     try:
         return _run_locked(config, run_dir, on_generation)
     finally:
@@ -203,33 +203,40 @@ def _lock(run_dir: Path):
 
 def _run_locked(config: RunConfig, run_dir: Path, on_generation) -> Path:
     evaluator = Evaluator(config)
-    start_generation, optimizer, chunks = _prepare(config, run_dir, evaluator.dim)
+    start_generation, optimizer, chunks, stopped = _prepare(config, run_dir, evaluator.dim)
     rows = records.empty_rows()
     first = start_generation
     eval_time, wall_start, last_progress = 0.0, time.perf_counter(), 0.0
     evaluations = 0
     try:
         for generation in range(start_generation, config.generations + 1):
+            if stopped:
+                break
             genotypes = optimizer.ask()
             t0 = time.perf_counter()
             fitness, info, morphology = evaluator.evaluate(genotypes, generation, noise_seed(config.seed, generation))
             eval_time += time.perf_counter() - t0
             optimizer.tell(genotypes, fitness)
             evaluations += len(genotypes)
+            stopped = _jsonable(optimizer.stop())
             _append_rows(rows, config.seed, generation, optimizer.member_ids, optimizer.parent_ids,
                          genotypes, fitness, info, morphology)
             if on_generation is not None:
                 on_generation(generation, float(fitness.max()), evaluations)
             now = time.perf_counter()
-            if now - last_progress > PROGRESS_EVERY_S or generation == config.generations:
+            last = generation == config.generations or bool(stopped)
+            if now - last_progress > PROGRESS_EVERY_S or last:
                 records.write_json_atomic(run_dir / records.PROGRESS, {
                     "generation": generation, "generations": config.generations,
-                    "best_fitness": float(fitness.max()), "evaluations": evaluations})
+                    "best_fitness": float(fitness.max()), "evaluations": evaluations,
+                    "evaluations_per_generation": int(optimizer.evaluations_per_generation)})
                 last_progress = now
-            if generation % config.checkpoint_every == 0 or generation == config.generations:
+            if generation % config.checkpoint_every == 0 or last:
                 chunks.append(records.write_chunk(run_dir, rows, first, generation))
-                records.write_json_atomic(run_dir / records.CHECKPOINT, {
-                    "generation": generation, "optimizer": optimizer.state_dict(), "records": chunks})
+                checkpoint = {"generation": generation, "optimizer": optimizer.state_dict(), "records": chunks}
+                if stopped:
+                    checkpoint["stopped"] = stopped
+                records.write_json_atomic(run_dir / records.CHECKPOINT, checkpoint)
                 wall = time.perf_counter() - wall_start
                 records.append_log(run_dir, {"generation": generation, "wall_s": round(wall, 4),
                                              "evaluation_s": round(eval_time, 4), "evaluations": evaluations,
@@ -248,7 +255,7 @@ def _reevaluate_on_adult(config: RunConfig, run_dir: Path) -> None:
                                 env_kwargs={k: v for k, v in config.env_kwargs.items() if k != "growth_start_size"})
     evaluator = Evaluator(adult)
     frame = records.load_records(run_dir)
-    first = config.generations - config.adult_reevaluation + 1
+    first = int(frame.generation.max()) - config.adult_reevaluation + 1     # a run may have stopped early
     rows = records.empty_rows()
     try:
         for generation, group in frame[frame.generation >= first].groupby("generation", sort=True):
@@ -278,8 +285,25 @@ def _append_rows(rows, seed, generation, member_ids, parent_ids, genotypes, fitn
     rows["genotype"].extend(np.asarray(genotypes, dtype=np.float64).tolist())
 
 
+def _jsonable(conditions) -> dict:
+    """An optimiser's termination conditions as JSON values."""
+    if not conditions:
+        return {}
+    if not isinstance(conditions, Mapping):
+        conditions = {"stop": conditions}
+    out = {}
+    for key, value in conditions.items():
+        try:
+            value = json.loads(json.dumps(value, default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v)))
+        except (TypeError, ValueError):
+            value = str(value)
+        out[str(key)] = value
+    return out
+
+
 def run_state(run_dir) -> dict:
-    """What a run folder holds: generation reached, total, and whether it is done."""
+    """What a run folder holds: generation reached, total, whether it is done (all its
+    generations, or stopped early by its optimiser: ``stopped`` holds the conditions)."""
     run_dir = Path(run_dir)
     config = records.read_json(run_dir / records.CONFIG, "config") if (run_dir / records.CONFIG).exists() else None
     checkpoint = (records.read_json(run_dir / records.CHECKPOINT, "checkpoint")
@@ -288,9 +312,12 @@ def run_state(run_dir) -> dict:
                 if (run_dir / records.PROGRESS).exists() else None)
     total = config["run"]["generations"] if config else None
     done = checkpoint["generation"] if checkpoint else 0
-    return {"checkpointed": done, "generations": total, "done": bool(total and done >= total),
+    stopped = (checkpoint.get("stopped") if isinstance(checkpoint, dict) else None) or None
+    return {"checkpointed": done, "generations": total,
+            "done": bool(total and (done >= total or stopped)), "stopped": stopped,
             "generation": max(done, progress["generation"] if progress else 0),
-            "best_fitness": progress["best_fitness"] if progress else None}
+            "best_fitness": progress["best_fitness"] if progress else None,
+            "evaluations_per_generation": progress.get("evaluations_per_generation") if progress else None}
 
 
 def _config_document(config: RunConfig) -> dict:
@@ -315,12 +342,13 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
 
     optimizer = config.make_optimizer(dim)
     checkpoint_path = run_dir / records.CHECKPOINT
-    chunks, start = [], 1
+    chunks, start, stopped = [], 1, {}
     if checkpoint_path.exists():
         checkpoint = records.read_json(checkpoint_path, "checkpoint")
         try:
             generation = int(checkpoint["generation"])
             chunks = list(checkpoint["records"])
+            stopped = dict(checkpoint.get("stopped") or {})
             optimizer.load_state_dict(checkpoint["optimizer"])
         except (KeyError, TypeError, ValueError) as exc:
             raise records.RunFolderError(f"{checkpoint_path}: the checkpoint is corrupt ({exc!r}); "
@@ -345,4 +373,4 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
             stale.unlink()
     for tmp in run_dir.glob(".*.tmp"):
         tmp.unlink()
-    return start, optimizer, chunks
+    return start, optimizer, chunks, stopped
