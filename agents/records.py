@@ -17,6 +17,7 @@ Nothing here is pickled: JSON and Parquet only.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -54,15 +55,29 @@ class RunFolderError(RuntimeError):
     """A run folder that cannot be used as it is (corrupt, or made by another config)."""
 
 
-def write_json_atomic(path: Path, data) -> None:
-    """Write JSON so that a reader (or a crash) sees the old file or the new one, never half."""
+@contextlib.contextmanager
+def atomic_write(path, mode: str = "w"):
+    """Open ``path`` for writing so that a reader (or a crash, ``kill -9`` included) sees
+    the old file or the new one, never half: the data goes to ``.NAME.tmp`` beside it,
+    is flushed to disk, then renamed over ``path``.  On an exception the old file stays."""
     path = Path(path)
     tmp = path.with_name("." + path.name + ".tmp")
-    with open(tmp, "w") as f:
+    try:
+        with open(tmp, mode) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def write_json_atomic(path: Path, data) -> None:
+    """Write JSON atomically (:func:`atomic_write`)."""
+    with atomic_write(path) as f:
         json.dump(data, f, indent=1)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def read_json(path: Path, what: str):
@@ -79,12 +94,8 @@ def chunk_name(first: int, last: int) -> str:
 
 def write_table_atomic(path: Path, rows: dict) -> None:
     """Write records as a Parquet file, atomically."""
-    path = Path(path)
-    tmp = path.with_name("." + path.name + ".tmp")
-    pq.write_table(pa.Table.from_pydict(rows, schema=SCHEMA), tmp)
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    with atomic_write(path, "wb") as f:
+        pq.write_table(pa.Table.from_pydict(rows, schema=SCHEMA), f)
 
 
 def write_chunk(run_dir: Path, rows: dict, first: int, last: int) -> str:
@@ -94,7 +105,7 @@ def write_chunk(run_dir: Path, rows: dict, first: int, last: int) -> str:
     return name
 
 
-def check_chunk(run_dir: Path, name: str, first: int, last: int, rows_per_generation=None) -> int:
+def check_chunk(run_dir: Path, name: str, first: int, last: int) -> int:
     """Verify a record file is readable and holds generations first..last; returns its row count."""
     path = Path(run_dir) / name
     try:

@@ -50,15 +50,34 @@ def test_curriculum_advances_with_timesteps():
     assert [t for t, _ in curriculum.history] == [0, 64, 128, 192]
 
 
-def test_ppo_smoke_trains_saves_reloads_and_evaluates(tmp_path):
+def test_ppo_smoke_trains_saves_reloads_and_evaluates(tmp_path, monkeypatch):
     out = train(tmp_path / "ppo", algo="ppo", timesteps=2048, num_envs=4, schedule="muscle:0.5@4",
                 frame_skip=50, seed=1)
     assert (out / "policy.npz").exists() and any((out / "tb").rglob("events.out.tfevents*"))
+    assert sorted(p.name for p in out.iterdir()) == ["_config.json", "_curriculum.json", "policy.npz", "tb"]
     with np.load(out / "policy.npz", allow_pickle=False) as data:     # no pickle inside
         assert any(k.startswith("policy/") for k in data.files)
+        mean, var = data["obs_rms/mean"], data["obs_rms/var"]
     history = json.loads((out / "_curriculum.json").read_text())
     assert history[0][1] == 1 and history[-1][1] >= 4
+    # the policy comes back with SB3's own VecNormalize, frozen, holding the training's statistics
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.rl.sb3 import load_policy
+
+    model, normalizer, config = load_policy(out)
+    assert isinstance(normalizer, VecNormalize) and not normalizer.training and not normalizer.norm_reward
+    obs = normalizer.venv.reset()
+    assert np.array_equal(normalizer.normalize_obs(obs),
+                          np.clip((obs - mean) / np.sqrt(var + 1e-8), -10, 10).astype(np.float32))
+    assert not np.array_equal(normalizer.normalize_obs(obs), obs)
+    normalizer.close()
+    # evaluate closes the vector env it builds to load the policy
+    closed = []
+    real_close = SB3VecEnv.close
+    monkeypatch.setattr(SB3VecEnv, "close", lambda self: closed.append(self) or real_close(self))
     result = evaluate(out, episodes=1, video=tmp_path / "eval.gif")
+    assert len(closed) == 1
     assert np.isfinite(result["distance"]) and result["episodes"] == 1
     assert (tmp_path / "eval.gif").stat().st_size > 10_000
     again = evaluate(out, episodes=1)

@@ -23,6 +23,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 
 import devoevo_gym  # noqa: F401  (registers the ids)
+from agents.plugins import resolve_env_id
+from agents.records import atomic_write, write_json_atomic
 from devoevo_gym.development import parse_schedule
 
 ALGORITHMS = ("ppo", "sac")
@@ -97,7 +99,7 @@ class SB3VecEnv(VecEnv):
 def make_sb3_vec_env(env_id: str = "DevoEvo/Starfish-v0", num_envs: int = 8, seed: int | None = 0,
                      **env_kwargs) -> SB3VecEnv:
     """One of our batched vector envs, ready for SB3."""
-    vec = gym.make_vec(env_id, num_envs=num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
+    vec = gym.make_vec(resolve_env_id(env_id), num_envs=num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
     sb3 = SB3VecEnv(vec)
     if seed is not None:
         sb3.seed(seed)
@@ -107,6 +109,7 @@ def make_sb3_vec_env(env_id: str = "DevoEvo/Starfish-v0", num_envs: int = 8, see
 def make_dummy_vec_env(env_id: str = "DevoEvo/Starfish-v0", num_envs: int = 8, seed: int | None = 0,
                        **env_kwargs) -> DummyVecEnv:
     """SB3's own DummyVecEnv over single envs (the baseline of the throughput benchmark)."""
+    env_id = resolve_env_id(env_id)
     vec = DummyVecEnv([lambda: gym.make(env_id, **env_kwargs) for _ in range(num_envs)])
     if seed is not None:
         vec.seed(seed)
@@ -165,24 +168,38 @@ def save_policy(model, normalizer: VecNormalize, path: Path) -> None:
     arrays["obs_rms/mean"] = normalizer.obs_rms.mean
     arrays["obs_rms/var"] = normalizer.obs_rms.var
     arrays["obs_rms/count"] = np.array(normalizer.obs_rms.count)
-    tmp = Path(path).with_name("." + Path(path).name)
-    with open(tmp, "wb") as f:
+    with atomic_write(path, "wb") as f:
         np.savez(f, **arrays)
-    tmp.replace(path)
 
 
-def load_policy(run_dir: Path, env):
-    """Rebuild the model of a run folder from its config and ``policy.npz``."""
+def load_policy(run_dir: Path, env: VecEnv | None = None, seed: int = 0):
+    """Rebuild the model of a run folder from its config and ``policy.npz``.
+
+    :param env: the SB3 vector env to attach (default: one sub-env of the run's env, seeded ``seed``).
+    :returns: ``(model, normalizer, config)``; ``normalizer`` is a ``VecNormalize`` over
+        ``env`` holding the training's observation statistics, frozen (``training=False``,
+        no reward normalisation): ``normalizer.normalize_obs(obs)`` is what the policy saw
+        in training.  Close it (it closes ``env``) when done.
+    """
     import torch
 
     run_dir = Path(run_dir)
     config = json.loads((run_dir / "_config.json").read_text())
-    model = _algorithm(config["algo"])("MlpPolicy", env, seed=config["seed"], device="cpu")
-    with np.load(run_dir / "policy.npz", allow_pickle=False) as data:
-        state = {k[len("policy/"):]: torch.as_tensor(data[k]) for k in data.files if k.startswith("policy/")}
-        stats = {k: data[k] for k in ("obs_rms/mean", "obs_rms/var")}
-    model.policy.load_state_dict(state)
-    return model, stats, config
+    if env is None:
+        env = make_sb3_vec_env(config["env_id"], 1, seed, frame_skip=config["frame_skip"])
+    normalizer = VecNormalize(env, training=False, norm_obs=True, norm_reward=False)
+    try:
+        model = _algorithm(config["algo"])("MlpPolicy", normalizer, seed=config["seed"], device="cpu")
+        with np.load(run_dir / "policy.npz", allow_pickle=False) as data:
+            state = {k[len("policy/"):]: torch.as_tensor(data[k]) for k in data.files if k.startswith("policy/")}
+            normalizer.obs_rms.mean = data["obs_rms/mean"]
+            normalizer.obs_rms.var = data["obs_rms/var"]
+            normalizer.obs_rms.count = float(data["obs_rms/count"])
+        model.policy.load_state_dict(state)
+    except BaseException:
+        normalizer.close()
+        raise
+    return model, normalizer, config
 
 
 def train(out, algo: str = "ppo", env_id: str = "DevoEvo/Starfish-v0", timesteps: int = 100_000,
@@ -202,7 +219,7 @@ def train(out, algo: str = "ppo", env_id: str = "DevoEvo/Starfish-v0", timesteps
     config = dict(algo=algo, env_id=env_id, timesteps=timesteps, num_envs=num_envs, schedule=schedule.spec,
                   steps_per_generation=int(steps_per_generation), seed=seed, frame_skip=frame_skip,
                   devoevo_gym_version=devoevo_gym.__version__)
-    (out / "_config.json").write_text(json.dumps(config, indent=1))
+    write_json_atomic(out / "_config.json", config)
     env = VecNormalize(VecMonitor(make_sb3_vec_env(env_id, num_envs, seed, frame_skip=frame_skip)),
                        norm_obs=True, norm_reward=False)
     if algo == "ppo":
@@ -214,7 +231,7 @@ def train(out, algo: str = "ppo", env_id: str = "DevoEvo/Starfish-v0", timesteps
     callback = DevelopmentCurriculum(schedule, steps_per_generation)
     model.learn(total_timesteps=timesteps, callback=callback, tb_log_name=algo)
     save_policy(model, env, out / "policy.npz")
-    (out / "_curriculum.json").write_text(json.dumps(callback.history))
+    write_json_atomic(out / "_curriculum.json", callback.history)
     env.close()
     return out
 
@@ -225,28 +242,30 @@ def evaluate(run_dir, episodes: int = 1, seed: int = 1000, video=None, morpholog
 
     run_dir = Path(run_dir)
     config = json.loads((run_dir / "_config.json").read_text())
-    env = gym.make(config["env_id"], frame_skip=config["frame_skip"],
+    env = gym.make(resolve_env_id(config["env_id"]), frame_skip=config["frame_skip"],
                    render_mode="rgb_array" if video else None)
-    if morphology is not None:
-        env.unwrapped.set_morphology(morphology)
-    model, stats, _ = load_policy(run_dir, make_sb3_vec_env(config["env_id"], 1, seed,
-                                                            frame_skip=config["frame_skip"]))
-    mean, std = stats["obs_rms/mean"], np.sqrt(stats["obs_rms/var"] + 1e-8)
-    distances, revolutions, frames = [], [], []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        total, done = 0.0, False
-        while not done:
-            normalised = np.clip((obs - mean) / std, -10, 10).astype(np.float32)
-            action, _ = model.predict(normalised, deterministic=True)
-            obs, reward, terminated, truncated, info = env.step(action)
-            total += reward
-            done = terminated or truncated
-            if video and episode == 0:
-                frames.append(env.render())
-        distances.append(total)
-        revolutions.append(info["revolutions"])
-    env.close()
+    normalizer = None
+    try:
+        if morphology is not None:
+            env.unwrapped.set_morphology(morphology)
+        model, normalizer, _ = load_policy(run_dir, seed=seed)
+        distances, revolutions, frames = [], [], []
+        for episode in range(episodes):
+            obs, _ = env.reset(seed=seed + episode)
+            total, done = 0.0, False
+            while not done:
+                action, _ = model.predict(normalizer.normalize_obs(obs), deterministic=True)
+                obs, reward, terminated, truncated, info = env.step(action)
+                total += reward
+                done = terminated or truncated
+                if video and episode == 0:
+                    frames.append(env.render())
+            distances.append(total)
+            revolutions.append(info["revolutions"])
+    finally:
+        env.close()
+        if normalizer is not None:
+            normalizer.close()
     if video:
         save_video(frames, video, fps=env.metadata["render_fps"])
     rev = np.array(revolutions)
