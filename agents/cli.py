@@ -1,26 +1,28 @@
-"""The ``devoevo`` command: evolve, status, plot.
+"""The ``devoevo`` command: a thin shell over :mod:`agents.experiment`, the runner and the analyses.
 
     devoevo evolve --schedule muscle:0.5@2000 --generations 4000 --seeds 1-100 \\
                    --population 5+15 --out runs/muscle0.5 [--workers 2]
     devoevo evolve --config experiment.toml      # several conditions, one figure
+    devoevo evolve --optimizer path/to/file.py:Class ...    # or module:Class, from the working directory
     devoevo status runs/muscle0.5
     devoevo plot runs/adult runs/muscle0.5 --out fitness.png
     devoevo report runs/adult runs/muscle0.5 --out report/
     devoevo replay runs/muscle0.5/seed_0001 --video best.mp4
+    devoevo bench [--no-peers]
     devoevo rl train --algo ppo --timesteps 1e6 --schedule muscle:0.5@20 --out runs/ppo
+    devoevo rl eval runs/ppo --episodes 5 --video ppo.mp4
+
+Errors are one line, ``devoevo: error: ...``, with exit code 2.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import tomllib
 from pathlib import Path
 
-from agents import records
+from agents import experiment
 from agents.records import RunFolderError
-from agents.runner import RunConfig, parse_population, run_state
 from devoevo_gym.development import parse_schedule
 
 
@@ -30,29 +32,6 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message):
         sys.stderr.write(f"devoevo: error: {message}\n")
         sys.exit(2)
-
-
-def parse_seeds(text) -> list[int]:
-    """``"1-100"``, ``"1,4,9"``, ``"7"`` or a list -> sorted unique seeds (>= 0)."""
-    if isinstance(text, (list, tuple)):
-        seeds = [int(s) for s in text]
-    else:
-        seeds = []
-        for part in str(text).split(","):
-            part = part.strip()
-            try:
-                if "-" in part:
-                    a, b = (int(x) for x in part.split("-"))
-                    if b < a:
-                        raise ValueError
-                    seeds.extend(range(a, b + 1))
-                else:
-                    seeds.append(int(part))
-            except ValueError:
-                raise ValueError(f"seeds must look like 1-100 or 1,4,9, got {text!r}") from None
-    if not seeds or min(seeds) < 0:
-        raise ValueError(f"seeds must be integers >= 0, got {text!r}")
-    return sorted(set(seeds))
 
 
 def _positive_int(text):
@@ -65,210 +44,48 @@ def _positive_int(text):
     return value
 
 
-EVO_DEVO_REEVALUATION = 50
-
-
-def run_dir_name(seed: int) -> str:
-    return f"seed_{seed:04d}"
-
-
-def condition_tasks(out, schedule, generations, seeds, population, optimizer="mu-lambda",
-                    checkpoint_every=50, condition=None, optimizer_kwargs=None, episode_time=None,
-                    env_id="DevoEvo/StarfishGait-v0", encoding=None):
-    """The (RunConfig, run_dir) of every seed of one condition."""
-    out = Path(out)
-    kwargs = dict(optimizer_kwargs or {})
-    if optimizer == "mu-lambda":
-        kwargs.update(parse_population(population))
-    elif optimizer == "cma":
-        # the same evaluation budget per generation: 5+15 -> a population of 20
-        text = str(population)
-        if "+" in text:
-            kwargs["popsize"] = sum(parse_population(text).values())
-        elif text.isdigit() and int(text) >= 2:
-            kwargs["popsize"] = int(text)
-        else:
-            raise ValueError(f"population must be N >= 2 or PARENTS+CHILDREN such as 5+15, got {text!r}")
-    elif optimizer == "afpo":
-        text = str(population)
-        if text == "5+15":       # the default of the paper's ES: AFPO's own default is 30
-            text = "30"
-        if not text.isdigit() or int(text) < 1:
-            raise ValueError(f"AFPO takes --population N (survivors, Kriegman: 30), got {text!r}")
-        kwargs["population"] = int(text)
-    name = condition or out.name
-    env_kwargs = {} if episode_time is None else {"episode_time": float(episode_time)}
-    if encoding is not None:
-        env_kwargs["encoding"] = encoding
-    if "Voxel" in env_id:
-        from devoevo_gym.robots import voxel
-
-        if optimizer == "afpo":       # per-voxel evolved mutation rates, as Kriegman et al.
-            kwargs["rate_groups"] = voxel.rate_groups(encoding or "evo")
-    reevaluation = 0
-    if str(schedule).startswith("evo-devo:"):
-        # the paper's evo-devo: growth within episodes, none across generations,
-        # the last 50 generations re-evaluated on the adult robot
-        text = str(schedule)[len("evo-devo:"):]
-        try:
-            env_kwargs["growth_start_size"] = float(text)
-        except ValueError:
-            raise ValueError(f"evo-devo takes a start size, e.g. evo-devo:0.5, got {schedule!r}") from None
-        if not env_kwargs["growth_start_size"] > 0:
-            raise ValueError(f"evo-devo start size must be > 0, got {schedule!r}")
-        schedule, reevaluation = "adult", min(EVO_DEVO_REEVALUATION, generations)
-    return [(RunConfig(seed=s, generations=generations, schedule=schedule, optimizer=optimizer,
-                       optimizer_kwargs=kwargs, checkpoint_every=checkpoint_every, condition=name,
-                       env_id=env_id, env_kwargs=env_kwargs, adult_reevaluation=reevaluation),
-             out / run_dir_name(s)) for s in seeds]
-
-
-def load_experiment(path) -> dict:
-    """An experiment file (TOML or JSON): shared settings and ``[conditions] name = "schedule"``."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ValueError(f"cannot read experiment file {path}: {exc.strerror}") from None
-    try:
-        spec = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"{path}: {exc}") from None
-    if not isinstance(spec.get("conditions"), dict) or not spec["conditions"]:
-        raise ValueError(f"{path}: needs a [conditions] table of name = \"schedule\"")
-    known = {"out", "generations", "seeds", "population", "optimizer", "checkpoint_every", "episode_time",
-             "env", "encoding", "conditions"}
-    unknown = set(spec) - known
-    if unknown:
-        raise ValueError(f"{path}: unknown settings {sorted(unknown)}; known: {sorted(known)}")
-    for key in ("out", "generations", "seeds"):
-        if key not in spec:
-            raise ValueError(f"{path}: missing setting {key!r}")
-    return spec
-
-
 def cmd_evolve(args) -> int:
-    from agents.analysis import plot_fitness
-    from agents.executors import run_many
-
     if args.config:
-        spec = load_experiment(args.config)
-        out = Path(args.out or spec["out"])
-        seeds = parse_seeds(spec["seeds"])
-        tasks, dirs = [], []
-        for name, schedule in spec["conditions"].items():
-            if not str(schedule).startswith("evo-devo:"):
-                parse_schedule(schedule)
-            tasks += condition_tasks(out / name, schedule, int(spec["generations"]), seeds,
-                                     spec.get("population", "5+15"), spec.get("optimizer", "mu-lambda"),
-                                     int(spec.get("checkpoint_every", 50)), name,
-                                     episode_time=spec.get("episode_time"),
-                                     env_id=spec.get("env", "DevoEvo/StarfishGait-v0"),
-                                     encoding=spec.get("encoding"))
-            dirs.append(out / name)
+        tasks, dirs, out = experiment.experiment_tasks(experiment.load_experiment(args.config), args.out)
     else:
         missing = [flag for flag, v in (("--schedule", args.schedule), ("--generations", args.generations),
                                         ("--seeds", args.seeds), ("--out", args.out)) if v is None]
         if missing:
             raise ValueError(f"evolve needs {', '.join(missing)} (or --config FILE)")
         out = Path(args.out)
-        tasks = condition_tasks(out, args.schedule, args.generations, parse_seeds(args.seeds),
-                                args.population, args.optimizer, args.checkpoint_every,
-                                episode_time=args.episode_time, env_id=args.env, encoding=args.encoding)
+        tasks = experiment.condition_tasks(out, args.schedule, args.generations, experiment.parse_seeds(args.seeds),
+                                           args.population, args.optimizer, args.checkpoint_every,
+                                           episode_time=args.episode_time, env_id=args.env, encoding=args.encoding)
         dirs = [out]
-    run_many(tasks, executor=args.executor, workers=args.workers, address=args.address, quiet=args.quiet)
-    figure = out / "_figures" / "fitness.png"     # "_": skipped by Parquet readers
-    plot_fitness(dirs, figure)
+    figure = experiment.evolve(tasks, dirs, out, executor=args.executor, workers=args.workers,
+                               address=args.address, quiet=args.quiet)
     print(f"records: {', '.join(str(d) for d in dirs)}\nfigure: {figure}")
     return 0
 
 
-def _condition_dirs(path: Path):
-    """A condition folder (holding seed_* runs) or an experiment folder (holding conditions)."""
-    if any(p.name.startswith("seed_") for p in path.iterdir() if p.is_dir()):
-        return [path]
-    return sorted(p for p in path.iterdir() if p.is_dir() and any(q.name.startswith("seed_") for q in p.iterdir()))
-
-
 def cmd_status(args) -> int:
-    for path in map(Path, args.dirs):
-        if not path.is_dir():
-            raise ValueError(f"{path} is not a folder")
-        conditions = _condition_dirs(path)
-        if not conditions:
-            print(f"{path}: no runs")
-        for cond in conditions:
-            runs = sorted(p for p in cond.iterdir() if p.is_dir() and p.name.startswith("seed_"))
-            states = [run_state(r) for r in runs]
-            finished = sum(s["done"] for s in states)
-            gens = sum(s["checkpointed"] for s in states)
-            total = sum(s["generations"] or 0 for s in states)
-            best = [s["best_fitness"] for s in states if s["best_fitness"] is not None]
-            left = [r.name for r, s in zip(runs, states) if not s["done"]]
-            print(f"{cond}: {finished}/{len(runs)} runs done, {gens}/{total} generations checkpointed"
-                  + (f", best fitness {max(best):.2f}" if best else "")
-                  + (f"; left: {', '.join(left[:10])}{' ...' if len(left) > 10 else ''}" if left else ""))
+    print("\n".join(experiment.status(args.dirs)))
     return 0
 
 
 def cmd_plot(args) -> int:
     from agents.analysis import plot_fitness
 
-    out = plot_fitness([Path(d) for d in args.dirs], args.out)
-    print(f"figure: {out}")
+    print(f"figure: {plot_fitness([Path(d) for d in args.dirs], args.out)}")
     return 0
 
 
 def cmd_report(args) -> int:
-    from agents.analysis import report
-
-    dirs = []
-    for d in map(Path, args.dirs):
-        if not d.is_dir():
-            raise ValueError(f"{d} is not a folder")
-        dirs += _condition_dirs(d)
-    if not dirs:
-        raise ValueError("no runs under " + ", ".join(args.dirs))
-    configs = [records.read_json(run / records.CONFIG, "config")["run"]
-               for d in dirs for run in sorted(d.glob("seed_*"))[:1] if (run / records.CONFIG).exists()]
-    if any("Voxel" in c["env_id"] for c in configs):
-        # Kriegman et al.'s conventions: medians, bootstrapped CIs, shuffling/rolling split
-        from agents.analysis import voxel_report
-
-        development = max(parse_schedule(c["schedule"]).length for c in configs)
-        path = voxel_report(dirs, args.out, development_end=development or None)
-    else:
-        path = report(dirs, args.out)
-    print(f"report: {path}")
+    print(f"report: {experiment.report(args.dirs, args.out)}")
     return 0
 
 
 def cmd_replay(args) -> int:
-    """Film a run's best member of a generation (default: its last generation)."""
-    import numpy as np
-
-    from agents.records import CONFIG, load_records, read_json
-    from devoevo_gym import Morphology
-    from devoevo_gym.rendering import record_gait
-
-    run = Path(args.run_dir)
-    if not (run / CONFIG).exists():
-        raise ValueError(f"{run} is not a run folder (no {CONFIG}); give one such as runs/adult/seed_0001")
-    config = RunConfig.from_dict(read_json(run / CONFIG, "config")["run"])
-    frame = load_records(run)
-    generation = frame.generation.max() if args.generation is None else args.generation
-    rows = frame[frame.generation == generation]
-    if rows.empty:
-        raise ValueError(f"{run} has no records of generation {generation}")
-    best = rows.loc[rows.fitness.idxmax()]
-    morphology = Morphology(best["size"], best["stiffness"], best["mass"], best["gravity"])
-    info = record_gait(np.asarray(best.genotype, dtype=np.float32), args.video, morphology=morphology,
-                       seed=args.seed, env_id=config.env_id, **config.env_kwargs)
-    # the voxel robot has no motor noise: its replay is exact
-    unit, note = ("body lengths", "") if "Voxel" in config.env_id else ("m", " (new motor noise)")
-    print(f"generation {generation}, member {best.member}: recorded fitness {best.fitness:.2f} {unit}, "
-          f"this replay {info['distance']:.2f} {unit}{note}, revolutions {info['revolutions']:+.2f}\n"
-          f"video: {args.video}")
+    r = experiment.replay(args.run_dir, args.video, args.generation, args.seed)
+    note = "" if r["exact"] else " (new motor noise)"
+    print(f"generation {r['generation']}, member {r['member']}: recorded fitness {r['fitness']:.2f} {r['unit']}, "
+          f"this replay {r['info']['distance']:.2f} {r['unit']}{note}, revolutions {r['info']['revolutions']:+.2f}\n"
+          f"video: {r['video']}")
     return 0
 
 
@@ -334,13 +151,17 @@ def build_parser() -> argparse.ArgumentParser:
                                            "or evo-devo:SIZE (growth within episodes)")
     evolve.add_argument("--generations", type=_positive_int)
     evolve.add_argument("--seeds", help="e.g. 1-100 or 1,4,9 (paired across conditions)")
-    evolve.add_argument("--population", default="5+15", help="PARENTS+CHILDREN (default 5+15)")
-    evolve.add_argument("--optimizer", default="mu-lambda", help="mu-lambda, cma, afpo, or module:Class")
+    evolve.add_argument("--population", help="what the optimiser makes of it: mu-lambda PARENTS+CHILDREN "
+                                             "(default 5+15), afpo N survivors (default 30), cma N (default 20)")
+    evolve.add_argument("--optimizer", default="mu-lambda",
+                        help="mu-lambda, cma, afpo, or your own: module:Class (importable or in the working "
+                             "directory) or path/to/file.py:Class")
     evolve.add_argument("--out", help="condition folder (a run folder seed_0001, seed_0002, ... per seed)")
     evolve.add_argument("--checkpoint-every", type=_positive_int, default=50)
     evolve.add_argument("--episode-time", type=float, help="episode length in s (default 60, as the paper)")
-    evolve.add_argument("--env", default="DevoEvo/StarfishGait-v0", help="a gait env: DevoEvo/StarfishGait-v0 "
-                                                                          "or DevoEvo/VoxelGait-v0")
+    evolve.add_argument("--env", default=experiment.DEFAULT_ENV,
+                        help="a gait env: DevoEvo/StarfishGait-v0, DevoEvo/VoxelGait-v0, or module:ID / "
+                             "path/to/file.py:ID for one that module registers")
     evolve.add_argument("--encoding", choices=["evo", "evo-devo"], help="voxel genotype encoding")
     evolve.add_argument("--workers", type=_positive_int, default=1, help="parallel runs")
     evolve.add_argument("--executor", choices=["local", "ray"], default="local")

@@ -66,20 +66,6 @@ def resolve_optimizer(name: str) -> type[Optimizer]:
     return cls
 
 
-def parse_population(text) -> dict:
-    """``"5+15"`` -> ``{"mu": 5, "lam": 15}`` (parents + children)."""
-    if isinstance(text, dict):
-        return text
-    parts = str(text).split("+")
-    try:
-        mu, lam = (int(p) for p in parts)
-    except ValueError:
-        raise ValueError(f"population must be PARENTS+CHILDREN such as 5+15, got {text!r}") from None
-    if mu < 1 or lam < 1:
-        raise ValueError(f"population needs at least 1 parent and 1 child, got {text!r}")
-    return {"mu": mu, "lam": lam}
-
-
 @dataclass
 class RunConfig:
     """Everything that determines a run's records.

@@ -10,7 +10,7 @@ import argparse
 from pathlib import Path
 
 from agents.analysis import report
-from agents.cli import condition_tasks, parse_seeds
+from agents.experiment import condition_tasks, parse_seeds
 from agents.executors import run_many
 
 

@@ -24,7 +24,7 @@ import argparse
 from pathlib import Path
 
 from agents.analysis import voxel_report
-from agents.cli import condition_tasks, parse_seeds
+from agents.experiment import condition_tasks, parse_seeds
 from agents.executors import run_many
 
 ENV = "DevoEvo/VoxelGait-v0"

@@ -241,6 +241,13 @@ def test_identical_records_across_executors(tmp_path):
     (["--population", "0+15"], "at least 1 parent"),
     (["--generations", "-3"], "positive integer"),
     (["--executor", "slurm"], "invalid choice"),
+    # each optimiser says what it cannot mean by --population
+    (["--optimizer", "afpo", "--population", "5+15"], "afpo takes --population as the number of survivors"),
+    (["--optimizer", "cma", "--population", "1"], "population size N >= 2"),
+    (["--optimizer", "examples/my_optimizer.py:OpenAIES", "--population", "7"], "OpenAIES.*even size"),
+    (["--optimizer", "agents.adapters:AskTellAdapter", "--population", "5+15"], "population size N >= 1"),
+    (["--optimizer", "no/such.py:X"], "optimiser file 'no/such.py' does not exist"),
+    (["--env", "DevoEvo/Nope-v0"], "unknown env 'DevoEvo/Nope-v0'"),
 ])
 def test_bad_cli_arguments(tmp_path, args, message):
     base = {"--schedule": "adult", "--generations": "2", "--seeds": "1", "--out": str(tmp_path / "o")}
@@ -298,3 +305,42 @@ def test_replay_films_the_best_member(tmp_path, capsys):
     assert (tmp_path / "best.gif").stat().st_size > 10_000
     assert "generation 1" in capsys.readouterr().out
     assert cli_main(["replay", str(tmp_path), "--video", str(tmp_path / "x.gif")]) == 2
+
+
+def test_atomic_write_keeps_the_old_file_on_failure_and_syncs(tmp_path, monkeypatch):
+    target = tmp_path / "state.json"
+    records.write_json_atomic(target, {"a": 1})
+    synced = []
+    real_fsync = records.os.fsync
+    monkeypatch.setattr(records.os, "fsync", lambda fd: synced.append(fd) or real_fsync(fd))
+    with pytest.raises(RuntimeError):
+        with records.atomic_write(target) as f:
+            f.write('{"a": 2, "half')
+            raise RuntimeError("killed halfway")
+    assert json.loads(target.read_text()) == {"a": 1} and list(tmp_path.iterdir()) == [target]
+    records.write_json_atomic(target, {"a": 3})
+    records.write_table_atomic(tmp_path / "t.parquet", records.empty_rows())
+    assert json.loads(target.read_text()) == {"a": 3} and len(synced) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["state.json", "t.parquet"]
+
+
+def test_progress_rate_uses_what_the_optimizer_says_a_generation_costs(tmp_path, monkeypatch):
+    from agents import executors
+
+    run = tmp_path / "seed_0001"
+    run.mkdir()
+    config = fast_config(generations=10)
+    records.write_json_atomic(run / records.CONFIG, {"run": config.to_dict()})
+
+    def progress(generation):
+        records.write_json_atomic(run / records.PROGRESS, {"generation": generation, "generations": 10,
+                                                           "best_fitness": 1.5, "evaluations": 0,
+                                                           "evaluations_per_generation": 7})
+    progress(2)
+    clock = iter([100.0, 104.0])
+    monkeypatch.setattr(executors.time, "perf_counter", lambda: next(clock))
+    bar = executors._Progress([(config, run)], quiet=False)
+    progress(6)                           # 4 generations of 7 evaluations in 4 s
+    bar.update(0)
+    assert bar.bar.n == 6 and bar.bar.postfix.endswith("best 1.5, 7 evals/s")
+    bar.bar.close()

@@ -1,0 +1,254 @@
+"""Experiments: conditions x paired seeds as runner tasks, and what the ``devoevo`` commands do with them.
+
+The command line (:mod:`agents.cli`) only parses its arguments and calls
+these; scripts use them directly::
+
+    from agents.experiment import condition_tasks, parse_seeds
+    from agents.executors import run_many
+
+    tasks = condition_tasks("runs/muscle0.5", "muscle:0.5@200", 400, parse_seeds("1-8"), "2+5")
+    run_many(tasks, workers=2)
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+import gymnasium as gym
+
+from agents import records
+from agents.plugins import resolve_env_id
+from agents.runner import RunConfig, resolve_optimizer, run_state
+from devoevo_gym.development import parse_schedule
+
+EVO_DEVO_REEVALUATION = 50      # the paper's evo-devo: its last 50 generations again on the adult robot
+DEFAULT_ENV = "DevoEvo/StarfishGait-v0"
+
+
+def parse_seeds(text) -> list[int]:
+    """``"1-100"``, ``"1,4,9"``, ``"7"`` or a list -> sorted unique seeds (>= 0)."""
+    if isinstance(text, (list, tuple)):
+        seeds = [int(s) for s in text]
+    else:
+        seeds = []
+        for part in str(text).split(","):
+            part = part.strip()
+            try:
+                if "-" in part:
+                    a, b = (int(x) for x in part.split("-"))
+                    if b < a:
+                        raise ValueError
+                    seeds.extend(range(a, b + 1))
+                else:
+                    seeds.append(int(part))
+            except ValueError:
+                raise ValueError(f"seeds must look like 1-100 or 1,4,9, got {text!r}") from None
+    if not seeds or min(seeds) < 0:
+        raise ValueError(f"seeds must be integers >= 0, got {text!r}")
+    return sorted(set(seeds))
+
+
+def run_dir_name(seed: int) -> str:
+    return f"seed_{seed:04d}"
+
+
+def gene_groups(env_id: str, encoding=None):
+    """The env's groups of genes that belong together (one per voxel for the voxel robot), or None."""
+    if "Voxel" in env_id:
+        from devoevo_gym.robots import voxel
+
+        return voxel.rate_groups(encoding or "evo")
+    return None
+
+
+def optimizer_options(optimizer: str, population=None, env_id: str = DEFAULT_ENV, encoding=None,
+                      optimizer_kwargs=None) -> dict:
+    """The optimiser's constructor arguments: ``optimizer_kwargs``, what the optimiser makes of
+    ``population`` (its own :meth:`~agents.base.Optimizer.parse_population`; None: its default),
+    and the env's gene groups if the optimiser takes them."""
+    cls = resolve_optimizer(optimizer)
+    kwargs = dict(optimizer_kwargs or {})
+    kwargs.update(cls.parse_population(population))
+    groups = gene_groups(env_id, encoding)
+    if groups is not None and cls.gene_groups_parameter:
+        kwargs[cls.gene_groups_parameter] = groups
+    return kwargs
+
+
+def _check_env(env_id: str) -> None:
+    try:
+        gym.spec(resolve_env_id(env_id))
+    except gym.error.Error as exc:
+        raise ValueError(f"unknown env {env_id!r}: {exc}") from None
+
+
+def condition_tasks(out, schedule, generations, seeds, population=None, optimizer="mu-lambda",
+                    checkpoint_every=50, condition=None, optimizer_kwargs=None, episode_time=None,
+                    env_id=DEFAULT_ENV, encoding=None):
+    """The (RunConfig, run_dir) of every seed of one condition.
+
+    :param population: the optimiser's ``--population`` text (mu-lambda ``5+15``, afpo ``30``,
+        cma ``20``); None for the optimiser's default.
+    :param schedule: a schedule string, or ``evo-devo:SIZE`` for the paper's evo-devo
+        (growth within episodes, none across generations, the last 50 generations
+        re-evaluated on the adult robot).
+    """
+    out = Path(out)
+    _check_env(env_id)
+    kwargs = optimizer_options(optimizer, population, env_id, encoding, optimizer_kwargs)
+    name = condition or out.name
+    env_kwargs = {} if episode_time is None else {"episode_time": float(episode_time)}
+    if encoding is not None:
+        env_kwargs["encoding"] = encoding
+    reevaluation = 0
+    if str(schedule).startswith("evo-devo:"):
+        text = str(schedule)[len("evo-devo:"):]
+        try:
+            env_kwargs["growth_start_size"] = float(text)
+        except ValueError:
+            raise ValueError(f"evo-devo takes a start size, e.g. evo-devo:0.5, got {schedule!r}") from None
+        if not env_kwargs["growth_start_size"] > 0:
+            raise ValueError(f"evo-devo start size must be > 0, got {schedule!r}")
+        schedule, reevaluation = "adult", min(EVO_DEVO_REEVALUATION, generations)
+    return [(RunConfig(seed=s, generations=generations, schedule=schedule, optimizer=optimizer,
+                       optimizer_kwargs=kwargs, checkpoint_every=checkpoint_every, condition=name,
+                       env_id=env_id, env_kwargs=env_kwargs, adult_reevaluation=reevaluation),
+             out / run_dir_name(s)) for s in seeds]
+
+
+EXPERIMENT_SETTINGS = {"out", "generations", "seeds", "population", "optimizer", "checkpoint_every",
+                       "episode_time", "env", "encoding", "conditions"}
+
+
+def load_experiment(path) -> dict:
+    """An experiment file (TOML or JSON): shared settings and ``[conditions] name = "schedule"``."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValueError(f"cannot read experiment file {path}: {exc.strerror}") from None
+    try:
+        spec = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    if not isinstance(spec.get("conditions"), dict) or not spec["conditions"]:
+        raise ValueError(f"{path}: needs a [conditions] table of name = \"schedule\"")
+    unknown = set(spec) - EXPERIMENT_SETTINGS
+    if unknown:
+        raise ValueError(f"{path}: unknown settings {sorted(unknown)}; known: {sorted(EXPERIMENT_SETTINGS)}")
+    for key in ("out", "generations", "seeds"):
+        if key not in spec:
+            raise ValueError(f"{path}: missing setting {key!r}")
+    return spec
+
+
+def experiment_tasks(spec: dict, out=None):
+    """The tasks of an experiment file's every condition: ``(tasks, condition folders, out)``."""
+    out = Path(out or spec["out"])
+    seeds = parse_seeds(spec["seeds"])
+    tasks, dirs = [], []
+    for name, schedule in spec["conditions"].items():
+        tasks += condition_tasks(out / name, schedule, int(spec["generations"]), seeds, spec.get("population"),
+                                 spec.get("optimizer", "mu-lambda"), int(spec.get("checkpoint_every", 50)), name,
+                                 episode_time=spec.get("episode_time"), env_id=spec.get("env", DEFAULT_ENV),
+                                 encoding=spec.get("encoding"))
+        dirs.append(out / name)
+    return tasks, dirs, out
+
+
+def evolve(tasks, dirs, out, executor: str = "local", workers: int = 1, address=None, quiet: bool = False) -> Path:
+    """Run (or resume) the tasks, then draw every condition's fitness into ``out/_figures/fitness.png``."""
+    from agents.analysis import plot_fitness
+    from agents.executors import run_many
+
+    run_many(tasks, executor=executor, workers=workers, address=address, quiet=quiet)
+    return plot_fitness(dirs, Path(out) / "_figures" / "fitness.png")     # "_": skipped by Parquet readers
+
+
+def _run_folders(path: Path):
+    return sorted(p for p in path.iterdir() if p.is_dir() and p.name.startswith("seed_"))
+
+
+def condition_dirs(path) -> list[Path]:
+    """A condition folder (holding seed_* runs) as itself, an experiment folder as its conditions."""
+    path = Path(path)
+    if not path.is_dir():
+        raise ValueError(f"{path} is not a folder")
+    if _run_folders(path):
+        return [path]
+    return sorted(p for p in path.iterdir() if p.is_dir() and _run_folders(p))
+
+
+def status(paths) -> list[str]:
+    """One line per condition: runs done, generations checkpointed, best fitness, runs left."""
+    lines = []
+    for path in map(Path, paths):
+        conditions = condition_dirs(path)
+        if not conditions:
+            lines.append(f"{path}: no runs")
+        for cond in conditions:
+            runs = _run_folders(cond)
+            states = [run_state(r) for r in runs]
+            finished = sum(s["done"] for s in states)
+            gens = sum(s["checkpointed"] for s in states)
+            total = sum(s["generations"] or 0 for s in states)
+            stopped = sum(bool(s["stopped"]) for s in states)
+            best = [s["best_fitness"] for s in states if s["best_fitness"] is not None]
+            left = [r.name for r, s in zip(runs, states) if not s["done"]]
+            lines.append(f"{cond}: {finished}/{len(runs)} runs done, {gens}/{total} generations checkpointed"
+                         + (f" ({stopped} stopped early by their optimiser)" if stopped else "")
+                         + (f", best fitness {max(best):.2f}" if best else "")
+                         + (f"; left: {', '.join(left[:10])}{' ...' if len(left) > 10 else ''}" if left else ""))
+    return lines
+
+
+def _run_configs(dirs) -> list[dict]:
+    return [records.read_json(run / records.CONFIG, "config")["run"]
+            for d in dirs for run in _run_folders(d)[:1] if (run / records.CONFIG).exists()]
+
+
+def report(paths, out) -> Path:
+    """The report of condition or experiment folders (the first condition is the reference):
+    the paper's, or Kriegman et al.'s for voxel runs."""
+    from agents import analysis
+
+    dirs = [d for p in paths for d in condition_dirs(p)]
+    if not dirs:
+        raise ValueError("no runs under " + ", ".join(map(str, paths)))
+    configs = _run_configs(dirs)
+    if any("Voxel" in c["env_id"] for c in configs):
+        # Kriegman et al.'s conventions: medians, bootstrapped CIs, shuffling/rolling split
+        development = max(parse_schedule(c["schedule"]).length for c in configs)
+        return analysis.voxel_report(dirs, out, development_end=development or None)
+    return analysis.report(dirs, out)
+
+
+def replay(run_dir, video, generation=None, seed: int = 0) -> dict:
+    """Film a run's best member of a generation (default: its last generation).
+
+    Returns the generation, member, recorded fitness, the replay's ``info``, the
+    unit and whether the replay is exact (the voxel robot has no motor noise).
+    """
+    import numpy as np
+
+    from devoevo_gym import Morphology
+    from devoevo_gym.rendering import record_gait
+
+    run = Path(run_dir)
+    if not (run / records.CONFIG).exists():
+        raise ValueError(f"{run} is not a run folder (no {records.CONFIG}); give one such as runs/adult/seed_0001")
+    config = RunConfig.from_dict(records.read_json(run / records.CONFIG, "config")["run"])
+    frame = records.load_records(run)
+    generation = int(frame.generation.max() if generation is None else generation)
+    rows = frame[frame.generation == generation]
+    if rows.empty:
+        raise ValueError(f"{run} has no records of generation {generation}")
+    best = rows.loc[rows.fitness.idxmax()]
+    morphology = Morphology(best["size"], best["stiffness"], best["mass"], best["gravity"])
+    info = record_gait(np.asarray(best.genotype, dtype=np.float32), video, morphology=morphology,
+                       seed=seed, env_id=resolve_env_id(config.env_id), **config.env_kwargs)
+    voxel = "Voxel" in config.env_id
+    return {"generation": generation, "member": int(best.member), "fitness": float(best.fitness), "info": info,
+            "unit": "body lengths" if voxel else "m", "exact": voxel, "video": video}

@@ -1,0 +1,103 @@
+"""The installed ``devoevo`` console script, run as a user would: from a folder outside the
+repository, on the README's own commands (at tiny settings).
+
+``python -m agents.cli`` puts the working directory on ``sys.path`` and the
+console script does not, so only this catches plug-ins that resolve from a
+checkout and nowhere else.
+"""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = ["--generations", "2", "--seeds", "1-2", "--episode-time", "12", "--quiet"]
+
+
+def _script():
+    beside = Path(sys.executable).parent / "devoevo"
+    found = str(beside) if beside.exists() else shutil.which("devoevo")
+    if found is None:
+        pytest.skip("the devoevo console script is not installed (pip install -e .)")
+    return found
+
+
+@pytest.fixture(scope="module")
+def user_dir(tmp_path_factory):
+    """A folder outside the repository holding a copy of examples/my_optimizer.py."""
+    home = tmp_path_factory.mktemp("user")
+    assert REPO not in home.resolve().parents
+    (home / "examples").mkdir()
+    shutil.copy(REPO / "examples" / "my_optimizer.py", home / "examples" / "my_optimizer.py")
+    return home
+
+
+def devoevo(cwd, *args, expect=0):
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONSTARTUP")}
+    env["MPLBACKEND"] = "Agg"
+    proc = subprocess.run([_script(), *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == expect, f"devoevo {' '.join(args)}: exit {proc.returncode}\n{proc.stderr}"
+    return proc
+
+
+def test_plugin_optimizer_as_module_from_the_cwd_and_as_a_file(user_dir):
+    # the README's command, from a folder holding examples/my_optimizer.py
+    out = devoevo(user_dir, "evolve", "--optimizer", "examples.my_optimizer:OpenAIES", "--schedule", "adult",
+                  "--out", "runs/oes", *TINY).stdout
+    assert "figure: runs/oes/_figures/fitness.png" in out
+    devoevo(user_dir, "evolve", "--optimizer", "examples/my_optimizer.py:OpenAIES", "--schedule", "adult",
+            "--out", "runs/oes-file", *TINY)
+    module, file = (pd.read_parquet(user_dir / "runs" / name) for name in ("oes", "oes-file"))
+    assert len(module) == 2 * 2 * 20 and sorted(module.generation.unique()) == [1, 2]
+    # the same class either way: the same records
+    pd.testing.assert_frame_equal(module, file)
+    assert (user_dir / "runs" / "oes" / "_figures" / "fitness.png").stat().st_size > 10_000
+
+
+def test_status_report_and_replay(user_dir):
+    if not (user_dir / "runs" / "oes-file").exists():
+        test_plugin_optimizer_as_module_from_the_cwd_and_as_a_file(user_dir)
+    status = devoevo(user_dir, "status", "runs/oes", "runs/oes-file").stdout.splitlines()
+    assert status[0].startswith("runs/oes: 2/2 runs done, 4/4 generations checkpointed, best fitness ")
+    assert status[1].startswith("runs/oes-file: 2/2 runs done")
+
+    out = devoevo(user_dir, "report", "runs/oes", "runs/oes-file", "--out", "report").stdout
+    assert out.strip() == "report: report/report.md"
+    report = (user_dir / "report" / "report.md").read_text()
+    assert "| oes | 2 | 2 |" in report and "| oes-file | 2 | 2 |" in report
+    assert (user_dir / "report" / "fig3b_fitness.png").stat().st_size > 10_000
+
+    out = devoevo(user_dir, "replay", "runs/oes/seed_0001", "--video", "best.mp4").stdout
+    assert "generation 2, member " in out and "recorded fitness" in out and "video: best.mp4" in out
+    assert (user_dir / "best.mp4").stat().st_size > 10_000
+
+
+def test_an_experiment_file_and_the_builtin_optimizers(user_dir):
+    (user_dir / "demo.toml").write_text('out = "runs/demo"\ngenerations = 2\nseeds = "1-2"\npopulation = "1+2"\n'
+                                        'episode_time = 12\n[conditions]\nadult = "adult"\n'
+                                        '"muscle0.5" = "muscle:0.5@2"\n')
+    out = devoevo(user_dir, "evolve", "--config", "demo.toml", "--workers", "2", "--quiet").stdout
+    assert "figure: runs/demo/_figures/fitness.png" in out
+    assert (user_dir / "runs" / "demo" / "_figures" / "fitness.png").stat().st_size > 10_000
+    assert len(pd.read_parquet(user_dir / "runs" / "demo")) == 2 * 2 * 2 * 3
+    devoevo(user_dir, "evolve", "--optimizer", "afpo", "--population", "2", "--schedule", "adult",
+            "--out", "runs/afpo", *TINY)
+    assert pd.read_parquet(user_dir / "runs" / "afpo").groupby("generation").size().tolist() == [2 * 2, 2 * 5]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--optimizer", "afpo", "--population", "5+15"], "afpo takes --population as the number of survivors"),
+    (["--optimizer", "my_optimizer:OpenAIES"], "cannot import optimiser module 'my_optimizer': no module named "
+                                               "'my_optimizer' on the Python path or in the working directory"),
+    (["--optimizer", "my_optimizer.py:OpenAIES"], "optimiser file 'my_optimizer.py' does not exist"),
+])
+def test_what_cannot_work_is_refused_in_one_line(user_dir, args, message):
+    err = devoevo(user_dir, "evolve", "--schedule", "adult", "--out", "runs/refused", *args, *TINY,
+                  expect=2).stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("devoevo: error: ") and message in err[0], err
+    assert not (user_dir / "runs" / "refused").exists()
