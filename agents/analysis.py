@@ -211,26 +211,81 @@ def _conditions(frame):
     return list(dict.fromkeys(frame.condition))
 
 
-def _mean_band(ax, x, table, label, confidence):
-    """A mean curve over the columns (runs) of ``table`` with its CI band."""
-    mean, half = mean_with_ci(table.to_numpy(), confidence, axis=1)
-    line, = ax.plot(x, mean, label=label)
-    ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
+MIN_RUNS_FOR_BAND = 5      # fewer runs than this get no confidence band: their lines are shown instead
 
 
-def figure_fitness_curves(frame, ax=None, confidence=0.99):
-    """Mean best-of-generation fitness per condition with the CI of the mean (Fig. 3B)."""
+def bootstrap_mean_band(values, confidence: float = 0.99, resamples: int = 4000, seed: int = 0):
+    """Percentile-bootstrap CI of the mean over the columns of ``values`` (points x runs), per row.
+
+    Returns ``(low, high)``, each within the row's [min, max] (a resampled mean
+    cannot leave the data's range; clipped all the same against rounding).
+    """
+    values = np.asarray(values, dtype=float)
+    n = values.shape[1]
+    rng = np.random.default_rng(seed)
+    # each resample as how often it draws each run: means = values @ counts / n, no (points x resamples x runs) array
+    counts = rng.multinomial(n, np.full(n, 1.0 / n), size=resamples).T          # (runs, resamples)
+    tail = (1.0 - confidence) / 2
+    low, high = np.empty(len(values)), np.empty(len(values))
+    for start in range(0, len(values), 500):                                     # 500 points at a time
+        means = values[start:start + 500] @ counts / n                           # (points, resamples)
+        low[start:start + 500], high[start:start + 500] = np.quantile(means, [tail, 1.0 - tail], axis=1)
+    return (np.clip(low, values.min(axis=1), values.max(axis=1)),
+            np.clip(high, values.min(axis=1), values.max(axis=1)))
+
+
+def _runs_and_mean(ax, x, table, label, colour, confidence, min_runs: int = MIN_RUNS_FOR_BAND,
+                   x_of_run=None) -> bool:
+    """Each run (a column of ``table``) as a thin line, their mean in bold, and the mean's
+    bootstrapped CI band if there are at least ``min_runs`` runs.  Returns whether a band was drawn.
+
+    :param x_of_run: optional ``{run: x values}`` for runs longer than ``x`` (drawn whole).
+    """
+    for run in table.columns:
+        rx, ry = (x, table[run].to_numpy()) if x_of_run is None else x_of_run[run]
+        ax.plot(rx, ry, color=colour, lw=0.6, alpha=0.35, zorder=1)
+    values = table.to_numpy()
+    ax.plot(x, values.mean(axis=1), color=colour, lw=2.2, label=label, zorder=3)
+    if values.shape[1] < min_runs:
+        return False
+    low, high = bootstrap_mean_band(values, confidence)
+    ax.fill_between(x, low, high, color=colour, alpha=0.2, linewidth=0, zorder=2)
+    return True
+
+
+def _band_title(what: str, banded: list[bool], confidence: float, min_runs: int = MIN_RUNS_FOR_BAND) -> str:
+    if all(banded):
+        return f"{what}: mean (bold), runs (thin), {confidence:.0%} bootstrapped CI of the mean"
+    if any(banded):
+        return (f"{what}: mean (bold), runs (thin); {confidence:.0%} bootstrapped CI of the mean "
+                f"where >= {min_runs} runs")
+    return f"{what}: mean (bold) and each run (thin)"
+
+
+def _best_tables(frame, condition):
+    """The condition's best-per-generation table (generations x seeds, up to its shortest run)
+    and each run whole."""
+    best = best_per_generation(frame)
+    wide = best[best.condition == condition].pivot(index="generation", columns="seed", values="best")
+    whole = {seed: (wide[seed].dropna().index, wide[seed].dropna().to_numpy()) for seed in wide.columns}
+    return wide.dropna(), whole
+
+
+def figure_fitness_curves(frame, ax=None, confidence=0.99, min_runs: int = MIN_RUNS_FOR_BAND):
+    """Best-of-generation fitness per condition (Fig. 3B): every run as a thin line, the mean
+    over runs in bold, and, with at least ``min_runs`` runs, the mean's bootstrapped CI."""
     plt = _plt()
     fig = None
     if ax is None:
         fig, ax = plt.subplots(figsize=(7, 4.2))
-    best = best_per_generation(frame)
-    for condition in _conditions(frame):
-        table = best[best.condition == condition].pivot(index="generation", columns="seed", values="best").dropna()
-        _mean_band(ax, table.index, table, f"{condition} ({table.shape[1]} runs)", confidence)
+    banded = []
+    for i, condition in enumerate(_conditions(frame)):
+        table, whole = _best_tables(frame, condition)
+        banded.append(_runs_and_mean(ax, table.index, table, f"{condition} ({table.shape[1]} runs)",
+                                     f"C{i % 10}", confidence, min_runs, x_of_run=whole))
     ax.set_xlabel("generation")
     ax.set_ylabel("best fitness of the generation (m)")
-    ax.set_title(f"Mean best fitness, {confidence:.0%} CI of the mean")
+    ax.set_title(_band_title("Best fitness", banded, confidence, min_runs), fontsize=10)
     ax.legend(frameon=False, fontsize=8)
     ax.grid(alpha=0.3)
     return fig
@@ -376,11 +431,13 @@ def figure_fitness_vs_evaluations(frame, confidence=0.99):
     fig, ax = plt.subplots(figsize=(7, 4))
     sizes = frame.groupby(["condition", "seed", "generation"]).size().rename("n").reset_index()
     best = best_per_generation(frame).merge(sizes, on=["condition", "seed", "generation"])
-    for condition in _conditions(frame):
+    banded = []
+    for i, condition in enumerate(_conditions(frame)):
         b = best[best.condition == condition]
         table = b.pivot(index="generation", columns="seed", values="best").dropna()
         evals = b.groupby("generation").n.first().cumsum().loc[table.index]
-        _mean_band(ax, evals, table, condition, confidence)
+        banded.append(_runs_and_mean(ax, evals.to_numpy(), table, condition, f"C{i % 10}", confidence))
+    ax.set_title(_band_title("Best fitness", banded, confidence), fontsize=10)
     ax.set_xlabel("fitness evaluations")
     ax.set_ylabel("best fitness of the generation (m)")
     ax.legend(frameon=False, fontsize=8)
@@ -390,7 +447,8 @@ def figure_fitness_vs_evaluations(frame, confidence=0.99):
 
 
 def plot_fitness(condition_dirs, out, confidence: float = 0.99) -> Path:
-    """Mean best-of-generation fitness over generations, one curve per condition, with CI bands."""
+    """Best-of-generation fitness over generations (:func:`figure_fitness_curves`): each run
+    thin, each condition's mean bold, a bootstrapped CI band for conditions of >= 5 runs."""
     fig = figure_fitness_curves(load_records(*condition_dirs), confidence=confidence)
     fig.tight_layout()
     out = Path(out)

@@ -89,6 +89,50 @@ def test_genealogy_fitness_correlation_and_pca():
     assert analysis.rolling_mean(np.r_[np.zeros(50), 101.0, np.zeros(50)], 101)[50] == pytest.approx(1.0)
 
 
+def _fitness_figure(offsets):
+    """The fitness figure of one condition, a run per offset (its best fitness: offset + generation)."""
+    frame = pd.concat([synthetic_run(seed=s, generations=30, n=2, fitness=lambda g, i, o=o: o + g + i)
+                       for s, o in enumerate(offsets, start=1)], ignore_index=True)
+    fig = analysis.figure_fitness_curves(frame)
+    ax = fig.axes[0]
+    best = analysis.best_per_generation(frame).pivot(index="generation", columns="seed", values="best")
+    return ax, best
+
+
+def test_fitness_figure_shows_runs_and_a_mean_and_a_band_only_for_enough_runs():
+    from matplotlib.collections import PolyCollection
+
+    ax, best = _fitness_figure([0.0, 50.0, 900.0])
+    lines = ax.get_lines()
+    assert len(lines) == 3 + 1                                   # every run, thin, and the mean, bold
+    bold = [line for line in lines if line.get_linewidth() > 1.5]
+    assert len(bold) == 1 and np.allclose(bold[0].get_ydata(), best.mean(axis=1))
+    assert not [c for c in ax.collections if isinstance(c, PolyCollection)]      # 3 runs: no band
+    assert "CI" not in ax.get_title()
+
+    ax, best = _fitness_figure([0.0, 5.0, 10.0, 2.0, 7.0, 1000.0])   # one lucky run
+    bands = [c for c in ax.collections if isinstance(c, PolyCollection)]
+    assert len(bands) == 1 and "bootstrapped CI" in ax.get_title()
+    # the band never leaves the data's range (a t-interval of these runs would)
+    y = bands[0].get_paths()[0].vertices[:, 1]
+    assert y.min() >= best.to_numpy().min() - 1e-9 and y.max() <= best.to_numpy().max() + 1e-9
+    half_t = analysis.mean_with_ci(best.to_numpy(), axis=1)[1]
+    assert (best.mean(axis=1) - half_t < best.min(axis=1)).any()          # what the t-interval did
+
+
+def test_bootstrap_mean_band():
+    rng = np.random.default_rng(0)
+    values = rng.normal(10.0, 2.0, (3, 400))
+    low, high = analysis.bootstrap_mean_band(values, 0.99)
+    half = 2.576 * values.std(axis=1, ddof=1) / np.sqrt(400)
+    assert np.allclose(low, values.mean(axis=1) - half, atol=0.05) and np.allclose(high, values.mean(axis=1) + half,
+                                                                                   atol=0.05)
+    skewed = np.array([[0.0, 0.0, 0.0, 0.0, 100.0]])
+    low, high = analysis.bootstrap_mean_band(skewed, 0.99)
+    assert 0.0 <= low[0] <= high[0] <= 100.0
+    assert analysis.bootstrap_mean_band(np.full((2, 5), 3.0))[0].tolist() == [3.0, 3.0]
+
+
 def test_report_on_a_tiny_real_run(tmp_path):
     common = ["--generations", "3", "--seeds", "1-3", "--population", "1+2", "--episode-time", "12",
               "--checkpoint-every", "3", "--quiet"]
