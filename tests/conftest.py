@@ -19,7 +19,7 @@ def particle_body(positions, *, springs=(), stiffness=5e5, friction=0.5, masses=
 
 def particle_world(body, gravity=100.0, n=1, **kwargs):
     return World([body] * n, gravity=gravity, noise_std=0.0, noise_keys=np.zeros(n, np.uint64),
-                 dt=0.005, restitution=0.2, **kwargs)
+                 dt=0.005, restitution=0.2, bounce_speed=2.0, **kwargs)
 
 
 @pytest.fixture

@@ -6,34 +6,74 @@ axis, so the dimension ``D = len(pos)`` is part of the *type*: numba compiles
 one specialisation per dimension from the same source, the loops over axes
 are unrolled, and the loops over the batch vectorise.
 
+The kernel is ``simulate(system, gait, state, step0, n_steps)`` (Brax's
+``step(sys, state, act)`` shape): a :class:`System` of what does not change
+during an episode (masses, springs and their soft-constraint coefficients,
+wiring of the muscles, solver settings), the :class:`Gait` that drives the
+motor channels, and the :class:`State` that the kernel advances in place.
+
 Data layout (structure of arrays, batch axis ``B`` last and contiguous, so
 that LLVM vectorises every inner loop over the batch):
 
 =================  ============  ===============================================
-array              shape         meaning
+field              shape         meaning
 =================  ============  ===============================================
-pos, vel           D x (N, B)    particle positions / velocities, a tuple of one
-                                 array per axis; axis D-1 is up
+**System**
+dt                 float         control step (s); motor commands and noise
+                                 change once per control step
+substeps           int           solver substeps per control step, h = dt/substeps
+iterations         int           Gauss-Seidel sweeps per substep, with bias
+relax_iterations   int           sweeps after each substep's position update,
+                                 without the rigid springs' position bias
+restitution        float         normal restitution of the floor
+bounce_speed       float         approach speed (m/s) below which contacts do
+                                 not bounce (resting contacts do not jitter)
+sliding_speed      float         tangential speed above which friction halves
+omega              float         gait angular frequency (rad/s)
+actuation_step     int           the gait's sines start at this control step
 inv_mass, mass     (N, B)        1/m and m of each particle
 radius             (N, B)        contact radius (0 for point masses)
 mu                 (N, B)        static friction coefficient with the floor
-spring_a, spring_b (S,)          particle indices of each spring (shared topology)
-rest               (S, B)        current rest length (muscles rewritten each step)
-bias_coef          (S, B)        dt*k*gamma: turns length error into velocity bias
-gamma              (S, B)        softness 1/(dt*(c + dt*k))
+drag               (N, B)        velocity factor per substep (exp(-h c / m))
+gravity            (B,)          gravity magnitude (m/s^2) along -up
+spring_a, spring_b (S,)          particle indices of each spring
+rigid              (S,)          True: a rigid link, relaxed without its bias
+gamma              (S, B)        softness 1/(h (c + h k)) (per substep h)
 soft_mass          (S, B)        1/(W + gamma), W = 1/m_a + 1/m_b
-impulse            (S, B)        accumulated impulse, warm-starts the next step
+bias_coef          (S, B)        h k gamma: turns length error into velocity bias
+link_mass          (S, B)        1/W, the rigid links' mass in the relax sweeps
 act_spring         (M,)          index of each actuated spring (muscle)
 act_channel        (M, K)        the K channels that drive it
 act_rest0          (M, B)        rest = rest0 + sum_k gain[k] * channel[k]
 act_gain           (M, K, B)
-ch_offset, ch_amp  (C, B)        channel = offset + amp*sin(omega*t + phase),
+ch_lo, ch_hi       float         channel values are clamped to [ch_lo, ch_hi]
+track_nodes        (T,)          particles whose mean is the tracked centre
+**Gait**
+offset, amp        (C, B)        channel = offset + amp*sin(omega*t + phase),
                                  the sine only from actuation_step on, plus
                                  noise, clamped to [ch_lo, ch_hi]
-ch_cos, ch_sin     (C, B)        cos(phase), sin(phase)
-noise_std, gravity (B,)          motor-noise standard deviation; gravity (m/s^2)
+cos, sin           (C, B)        cos(phase), sin(phase)
+noise_std          (B,)          motor-noise standard deviation
 noise_key          (B,)          uint64 key of each robot's motor-noise stream
+**State**
+pos, vel           D x (N, B)    particle positions / velocities, a tuple of one
+                                 array per axis; axis D-1 is up
+rest               (S, B)        current rest length (muscles rewritten each step)
+impulse            (S, B)        accumulated impulse of the last substep,
+                                 warm-starts the next one
+angle              (B,)          unwrapped body angle, updated every step
+heading            (2, B)        previous heading vector (track_nodes[0] - centre
+                                 in the (axis 0, up) plane), for unwrapping
 =================  ============  ===============================================
+
+The solver (Catto 2011; Box2D v3's "soft step"): each control step sets the
+muscles' rest lengths, then ``substeps`` times: gravity and drag, speculative
+floor contacts, spring geometry and warm start, ``iterations`` sweeps of
+sequential impulses (contacts, then springs with their soft bias), symplectic
+Euler, then ``relax_iterations`` sweeps in which the rigid links are solved as
+velocity constraints without their position bias, so that the velocity they
+used to correct a length error does not stay in the robot as kinetic energy.
+The paper's literal setting is 1 substep of 5 sweeps and no relax.
 
 Motor noise is counter-based: the noise of channel ``c`` at step ``k`` of the
 robot with key ``key`` is a pure function of (key, k, c).  It does not depend
@@ -41,8 +81,19 @@ on the batch a robot is simulated in, and costs a few integer operations
 instead of a call into a random-number library.
 """
 
+from collections import namedtuple
+
 import numpy as np
 from numba import njit
+
+System = namedtuple("System", [
+    "dt", "substeps", "iterations", "relax_iterations", "restitution", "bounce_speed", "sliding_speed",
+    "omega", "actuation_step",
+    "inv_mass", "mass", "radius", "mu", "drag", "gravity",
+    "spring_a", "spring_b", "rigid", "gamma", "soft_mass", "bias_coef", "link_mass",
+    "act_spring", "act_channel", "act_rest0", "act_gain", "ch_lo", "ch_hi", "track_nodes"])
+Gait = namedtuple("Gait", ["offset", "amp", "cos", "sin", "noise_std", "noise_key"])
+State = namedtuple("State", ["pos", "vel", "rest", "impulse", "angle", "heading"])
 
 
 def _noalias_option():
@@ -84,12 +135,6 @@ _LOW16 = np.uint64(0xFFFF)
 # 1 / standard deviation of a sum of four uniforms on {0, ..., 65535}
 _INV_STD4 = 1.0 / np.sqrt((65536.0**2 - 1.0) / 3.0)
 
-# Normal approach speed (m/s) below which a contact does not bounce: keeps
-# resting nodes (which gain |g|*dt = 0.5 m/s per step) from jittering.
-RESTITUTION_THRESHOLD = 2.0
-# Tangential speed (m/s) above which friction is dynamic (halved).
-SLIDING_SPEED = 1e-3
-
 
 @njit(cache=True, inline="always")
 def _unit_normal(key, counter):
@@ -109,38 +154,67 @@ def _unit_normal(key, counter):
 
 
 @njit(**_JIT)
-def simulate(pos, vel, inv_mass, mass, radius, mu, drag,
-             spring_a, spring_b, rest, bias_coef, gamma, soft_mass, impulse,
-             act_spring, act_channel, act_rest0, act_gain,
-             ch_offset, ch_amp, ch_cos, ch_sin, ch_lo, ch_hi, noise_std, noise_key,
-             gravity, dt, restitution, iterations, omega,
-             step0, n_steps, actuation_step,
-             track_nodes, track_angle, track_heading):
-    """Advance every robot of the batch by ``n_steps`` steps, in place.
-
-    :param drag: (N, B) factor every velocity is multiplied by each step
-        (exp(-dt c / m) for a viscous drag c to the ground frame; 1 = none).
-    :param step0: global index of the first step (time = step * dt); drives the
-        gait clock and the noise counter, so a run split into several calls is
-        identical to one call.
-    :param actuation_step: the channels' sines start at this step (settling before).
-    :param track_nodes: particles whose mean is the tracked body centre; the
-        heading is (track_nodes[0] - centre) in the (axis 0, up) plane.
-    :param track_angle: (B,) unwrapped body angle, updated every step.
-    :param track_heading: (2, B) previous heading vector, for unwrapping.
-    """
+def _solve_contacts(pos, vel, sy, target_vn, friction, acc_n, acc_t):
+    """One Gauss-Seidel sweep over the floor contacts of every particle."""
     D = len(pos)
     up = D - 1
     N, B = pos[0].shape
-    inv_dt = 1.0 / dt
+    mass, inv_mass = sy.mass, sy.inv_mass
+    for n in range(N):
+        for b in range(B):
+            # normal impulse: never into the floor, never pulling
+            li = -mass[n, b] * (vel[up][n, b] - target_vn[n, b])
+            new_n = max(acc_n[n, b] + li, 0.0)
+            vel[up][n, b] += (new_n - acc_n[n, b]) * inv_mass[n, b]
+            acc_n[n, b] = new_n
+            # Coulomb friction: tangential impulse within mu * normal impulse
+            # (an interval in 2D, a disc in 3D; D is a compile-time constant)
+            limit = friction[n, b] * new_n
+            if D == 2:
+                t = acc_t[0, n, b] - mass[n, b] * vel[0][n, b]
+                t = min(max(t, -limit), limit)
+                vel[0][n, b] += (t - acc_t[0, n, b]) * inv_mass[n, b]
+                acc_t[0, n, b] = t
+            else:
+                norm2 = 0.0
+                for d in range(up):
+                    t = acc_t[d, n, b] - mass[n, b] * vel[d][n, b]
+                    norm2 += t * t
+                scale = limit / np.sqrt(norm2)   # inf or nan when norm2 == 0
+                scale = scale if scale < 1.0 else 1.0
+                for d in range(up):
+                    t = (acc_t[d, n, b] - mass[n, b] * vel[d][n, b]) * scale
+                    vel[d][n, b] += (t - acc_t[d, n, b]) * inv_mass[n, b]
+                    acc_t[d, n, b] = t
+
+
+@njit(**_JIT)
+def simulate(sy, gait, state, step0, n_steps):
+    """Advance every robot of the batch by ``n_steps`` control steps, in place.
+
+    :param sy: the :class:`System`.
+    :param gait: the :class:`Gait` driving the motor channels.
+    :param state: the :class:`State`, advanced in place.
+    :param step0: global index of the first step (time = step * dt); drives the
+        gait clock and the noise counter, so a run split into several calls is
+        identical to one call.
+    """
+    pos, vel, rest, impulse = state.pos, state.vel, state.rest, state.impulse
+    inv_mass, radius, spring_a, spring_b = sy.inv_mass, sy.radius, sy.spring_a, sy.spring_b
+    gamma, soft_mass, bias_coef, link_mass, rigid = sy.gamma, sy.soft_mass, sy.bias_coef, sy.link_mass, sy.rigid
+    D = len(pos)
+    up = D - 1
+    N, B = pos[0].shape
     S = spring_a.shape[0]
-    M, K = act_channel.shape
-    C = ch_offset.shape[0]
-    T = track_nodes.shape[0]
+    M, K = sy.act_channel.shape
+    C = gait.offset.shape[0]
+    T = sy.track_nodes.shape[0]
+    h = sy.dt / sy.substeps
+    inv_h = 1.0 / h
     has_drag = False
     for n in range(N):
         for b in range(B):
-            has_drag |= drag[n, b] != 1.0
+            has_drag |= sy.drag[n, b] != 1.0
 
     dirs = np.empty((D, S, B))
     bias = np.empty((S, B))
@@ -150,154 +224,160 @@ def simulate(pos, vel, inv_mass, mass, radius, mu, drag,
     acc_n = np.zeros((N, B))
     acc_t = np.zeros((D, N, B))
 
-    for k in range(step0, step0 + n_steps):
+    for step in range(step0, step0 + n_steps):
         # --- actuation: channel values, then muscle rest lengths ------------
-        active = 1.0 if k >= actuation_step else 0.0
-        phase_t = omega * (k - actuation_step) * dt
+        active = 1.0 if step >= sy.actuation_step else 0.0
+        phase_t = sy.omega * (step - sy.actuation_step) * sy.dt
         s_t = np.sin(phase_t) * active
         c_t = np.cos(phase_t) * active
-        base = np.uint64(k) * np.uint64(C)
+        base = np.uint64(step) * np.uint64(C)
         for c in range(C):
             counter = base + np.uint64(c)
             for b in range(B):
-                value = (ch_offset[c, b]
-                         + ch_amp[c, b] * (s_t * ch_cos[c, b] + c_t * ch_sin[c, b])
-                         + noise_std[b] * _unit_normal(noise_key[b], counter))
-                channel[c, b] = min(max(value, ch_lo), ch_hi)
+                value = (gait.offset[c, b]
+                         + gait.amp[c, b] * (s_t * gait.cos[c, b] + c_t * gait.sin[c, b])
+                         + gait.noise_std[b] * _unit_normal(gait.noise_key[b], counter))
+                channel[c, b] = min(max(value, sy.ch_lo), sy.ch_hi)
         for m in range(M):
-            s = act_spring[m]
+            s = sy.act_spring[m]
             for b in range(B):
-                rest[s, b] = act_rest0[m, b]
-            for k in range(K):
-                c = act_channel[m, k]
+                rest[s, b] = sy.act_rest0[m, b]
+            for j in range(K):
+                c = sy.act_channel[m, j]
                 for b in range(B):
-                    rest[s, b] += act_gain[m, k, b] * channel[c, b]
+                    rest[s, b] += sy.act_gain[m, j, b] * channel[c, b]
 
-        # --- external forces: gravity, then drag towards the ground frame ---
-        vup = vel[up]
-        for n in range(N):
-            for b in range(B):
-                vup[n, b] -= dt * gravity[b]
-        if has_drag:
-            for d in range(D):
-                vd = vel[d]
-                for n in range(N):
-                    for b in range(B):
-                        vd[n, b] *= drag[n, b]
-
-        # --- floor contacts ------------------------------------------------
-        # Speculative contacts: every particle may approach the floor by at
-        # most its gap this step, so none sinks and none hops off and back on
-        # (resting contact without chatter).  One that reaches the floor this
-        # step faster than the threshold bounces with the restitution.  The
-        # targets use the velocities *before* the springs' warm start, which
-        # would make heavily loaded resting contacts look like impacts.
-        for n in range(N):
-            for b in range(B):
-                gap = pos[up][n, b] - radius[n, b]
-                vn = vel[up][n, b]
-                bounces = (gap + dt * vn <= 0.0) & (vn < -RESTITUTION_THRESHOLD)
-                target_vn[n, b] = -restitution * vn if bounces else -gap * inv_dt
-                acc_n[n, b] = 0.0
-                speed2 = 0.0
-                for d in range(up):
-                    acc_t[d, n, b] = 0.0
-                    speed2 += vel[d][n, b] * vel[d][n, b]
-                sliding = speed2 > SLIDING_SPEED * SLIDING_SPEED
-                friction[n, b] = mu[n, b] * (0.5 if sliding else 1.0)
-
-        # --- spring geometry, bias and warm start ---------------------------
-        for s in range(S):
-            a = spring_a[s]
-            e = spring_b[s]
-            for b in range(B):
-                length2 = 0.0
-                for d in range(D):
-                    delta = pos[d][e, b] - pos[d][a, b]
-                    length2 += delta * delta
-                length = np.sqrt(length2)
-                bias[s, b] = (length - rest[s, b]) * bias_coef[s, b]
-                inv_length = 1.0 / length if length > 1e-12 else 0.0
-                pa = impulse[s, b] * inv_mass[a, b]
-                pe = impulse[s, b] * inv_mass[e, b]
-                for d in range(D):
-                    u = (pos[d][e, b] - pos[d][a, b]) * inv_length
-                    dirs[d, s, b] = u
-                    vel[d][a, b] -= pa * u
-                    vel[d][e, b] += pe * u
-
-        # --- sequential impulses (Gauss-Seidel) -----------------------------
-        # contacts first, springs last: the last word goes to the springs,
-        # which keeps rigid springs within ~2 % through tentacle impacts
-        for it in range(iterations):
+        for _ in range(sy.substeps):
+            # --- external forces: gravity, then drag towards the ground frame
+            vup = vel[up]
             for n in range(N):
                 for b in range(B):
-                    # normal impulse: never into the floor, never pulling
-                    li = -mass[n, b] * (vel[up][n, b] - target_vn[n, b])
-                    new_n = max(acc_n[n, b] + li, 0.0)
-                    vel[up][n, b] += (new_n - acc_n[n, b]) * inv_mass[n, b]
-                    acc_n[n, b] = new_n
-                    # Coulomb friction: tangential impulse within mu * normal impulse
-                    # (an interval in 2D, a disc in 3D; D is a compile-time constant)
-                    limit = friction[n, b] * new_n
-                    if D == 2:
-                        t = acc_t[0, n, b] - mass[n, b] * vel[0][n, b]
-                        t = min(max(t, -limit), limit)
-                        vel[0][n, b] += (t - acc_t[0, n, b]) * inv_mass[n, b]
-                        acc_t[0, n, b] = t
-                    else:
-                        norm2 = 0.0
-                        for d in range(up):
-                            t = acc_t[d, n, b] - mass[n, b] * vel[d][n, b]
-                            norm2 += t * t
-                        scale = limit / np.sqrt(norm2)   # inf or nan when norm2 == 0
-                        scale = scale if scale < 1.0 else 1.0
-                        for d in range(up):
-                            t = (acc_t[d, n, b] - mass[n, b] * vel[d][n, b]) * scale
-                            vel[d][n, b] += (t - acc_t[d, n, b]) * inv_mass[n, b]
-                            acc_t[d, n, b] = t
+                    vup[n, b] -= h * sy.gravity[b]
+            if has_drag:
+                for d in range(D):
+                    vd = vel[d]
+                    for n in range(N):
+                        for b in range(B):
+                            vd[n, b] *= sy.drag[n, b]
 
+            # --- floor contacts ----------------------------------------------
+            # Speculative contacts: every particle may approach the floor by
+            # at most its gap this substep, so none sinks and none hops off and
+            # back on (resting contact without chatter).  One that reaches the
+            # floor this substep faster than the bounce speed bounces with the
+            # restitution.  The targets use the velocities *before* the
+            # springs' warm start, which would make heavily loaded resting
+            # contacts look like impacts.
+            for n in range(N):
+                for b in range(B):
+                    gap = pos[up][n, b] - radius[n, b]
+                    vn = vel[up][n, b]
+                    bounces = (gap + h * vn <= 0.0) & (vn < -sy.bounce_speed)
+                    target_vn[n, b] = -sy.restitution * vn if bounces else -gap * inv_h
+                    speed2 = 0.0
+                    for d in range(up):
+                        speed2 += vel[d][n, b] * vel[d][n, b]
+                    sliding = speed2 > sy.sliding_speed * sy.sliding_speed
+                    friction[n, b] = sy.mu[n, b] * (0.5 if sliding else 1.0)
+                    acc_n[n, b] = 0.0
+                    for d in range(up):
+                        acc_t[d, n, b] = 0.0
+
+            # --- spring geometry, bias and warm start ------------------------
             for s in range(S):
                 a = spring_a[s]
                 e = spring_b[s]
                 for b in range(B):
-                    cdot = 0.0
+                    length2 = 0.0
                     for d in range(D):
-                        cdot += dirs[d, s, b] * (vel[d][e, b] - vel[d][a, b])
-                    li = -soft_mass[s, b] * (cdot + bias[s, b] + gamma[s, b] * impulse[s, b])
-                    impulse[s, b] += li
-                    la = li * inv_mass[a, b]
-                    le = li * inv_mass[e, b]
+                        delta = pos[d][e, b] - pos[d][a, b]
+                        length2 += delta * delta
+                    length = np.sqrt(length2)
+                    bias[s, b] = (length - rest[s, b]) * bias_coef[s, b]
+                    inv_length = 1.0 / length if length > 1e-12 else 0.0
+                    pa = impulse[s, b] * inv_mass[a, b]
+                    pe = impulse[s, b] * inv_mass[e, b]
                     for d in range(D):
-                        u = dirs[d, s, b]
-                        vel[d][a, b] -= la * u
-                        vel[d][e, b] += le * u
+                        u = (pos[d][e, b] - pos[d][a, b]) * inv_length
+                        dirs[d, s, b] = u
+                        vel[d][a, b] -= pa * u
+                        vel[d][e, b] += pe * u
 
-        # --- symplectic Euler, then put sunk particles back on the floor ----
-        for d in range(D):
-            pd = pos[d]
-            vd = vel[d]
+            # --- sequential impulses (Gauss-Seidel) --------------------------
+            # contacts first, springs last: the last word goes to the springs,
+            # which keeps rigid springs within ~2 % through tentacle impacts
+            for _it in range(sy.iterations):
+                _solve_contacts(pos, vel, sy, target_vn, friction, acc_n, acc_t)
+                for s in range(S):
+                    a = spring_a[s]
+                    e = spring_b[s]
+                    for b in range(B):
+                        cdot = 0.0
+                        for d in range(D):
+                            cdot += dirs[d, s, b] * (vel[d][e, b] - vel[d][a, b])
+                        li = -soft_mass[s, b] * (cdot + bias[s, b] + gamma[s, b] * impulse[s, b])
+                        impulse[s, b] += li
+                        la = li * inv_mass[a, b]
+                        le = li * inv_mass[e, b]
+                        for d in range(D):
+                            u = dirs[d, s, b]
+                            vel[d][a, b] -= la * u
+                            vel[d][e, b] += le * u
+
+            # --- symplectic Euler, then put sunk particles back on the floor -
+            for d in range(D):
+                pd = pos[d]
+                vd = vel[d]
+                for n in range(N):
+                    for b in range(B):
+                        pd[n, b] += h * vd[n, b]
+            pup = pos[up]
             for n in range(N):
                 for b in range(B):
-                    pd[n, b] += dt * vd[n, b]
-        pup = pos[up]
-        for n in range(N):
-            for b in range(B):
-                pup[n, b] = max(pup[n, b], radius[n, b])
+                    pup[n, b] = max(pup[n, b], radius[n, b])
+
+            # --- relax: rigid links without their position bias --------------
+            # The bias that corrected a rigid link's length error is a velocity
+            # with no physical cause; solving the links again as pure velocity
+            # constraints after the position update takes it out (Box2D v3).
+            # Elastic springs keep their soft bias: it is their force.
+            # Contacts keep this substep's targets: re-targeting them on the new
+            # gap would brake a particle before the substep in which it bounces.
+            for _it in range(sy.relax_iterations):
+                _solve_contacts(pos, vel, sy, target_vn, friction, acc_n, acc_t)
+                for s in range(S):
+                    a = spring_a[s]
+                    e = spring_b[s]
+                    hard = rigid[s]
+                    for b in range(B):
+                        cdot = 0.0
+                        for d in range(D):
+                            cdot += dirs[d, s, b] * (vel[d][e, b] - vel[d][a, b])
+                        if hard:
+                            li = -link_mass[s, b] * cdot
+                        else:
+                            li = -soft_mass[s, b] * (cdot + bias[s, b] + gamma[s, b] * impulse[s, b])
+                        impulse[s, b] += li
+                        la = li * inv_mass[a, b]
+                        le = li * inv_mass[e, b]
+                        for d in range(D):
+                            u = dirs[d, s, b]
+                            vel[d][a, b] -= la * u
+                            vel[d][e, b] += le * u
 
         # --- tracking: unwrapped body angle ---------------------------------
-        h = track_nodes[0]
+        hn = sy.track_nodes[0]
         for b in range(B):
             cx = 0.0
             cy = 0.0
             for i in range(T):
-                cx += pos[0][track_nodes[i], b]
-                cy += pos[up][track_nodes[i], b]
-            hx = pos[0][h, b] - cx / T
-            hy = pos[up][h, b] - cy / T
-            px = track_heading[0, b]
-            py = track_heading[1, b]
+                cx += pos[0][sy.track_nodes[i], b]
+                cy += pos[up][sy.track_nodes[i], b]
+            hx = pos[0][hn, b] - cx / T
+            hy = pos[up][hn, b] - cy / T
+            px = state.heading[0, b]
+            py = state.heading[1, b]
             # signed angle between the previous and the new heading
-            track_angle[b] += np.arctan2(px * hy - py * hx, px * hx + py * hy)
-            track_heading[0, b] = hx
-            track_heading[1, b] = hy
+            state.angle[b] += np.arctan2(px * hy - py * hx, px * hx + py * hy)
+            state.heading[0, b] = hx
+            state.heading[1, b] = hy

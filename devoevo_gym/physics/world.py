@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from devoevo_gym.physics.kernel import simulate
+from devoevo_gym.physics.kernel import Gait, State, System, simulate
+from devoevo_gym.physics.solver import Solver, soft_constraint
 
 # Batches are padded to a multiple of this many lanes (float64 in a 256-bit
 # register, the width LLVM vectorises with here), so no lane runs through a
@@ -42,6 +43,8 @@ class Body:
     :param damping_ratio: of every spring.
     :param drag: (N,) viscous drag coefficient (N s/m) of each particle
         against the ground frame (Voxelyze's global damping); 0 = none.
+    :param rigid: (S,) True for springs that stand for rigid links (the
+        solver's relax sweeps hold them without their position bias).
     """
 
     positions: np.ndarray
@@ -59,8 +62,12 @@ class Body:
     radius: np.ndarray = field(default=None)
     damping_ratio: float = 1.0
     drag: np.ndarray = field(default=None)
+    rigid: np.ndarray = field(default=None)
 
     def __post_init__(self):
+        self.rigid = np.zeros(len(self.springs), bool) if self.rigid is None else np.asarray(self.rigid, bool)
+        if self.rigid.shape != (len(self.springs),):
+            raise ValueError(f"rigid must be {len(self.springs)} flags, one a spring, got shape {self.rigid.shape}")
         if self.radius is None:
             self.radius = np.zeros(len(self.masses))
         if self.drag is None:
@@ -80,20 +87,8 @@ class Body:
                 and np.array_equal(self.muscle_springs, other.muscle_springs)
                 and np.array_equal(self.muscle_channels, other.muscle_channels)
                 and np.array_equal(self.track_nodes, other.track_nodes)
+                and np.array_equal(self.rigid, other.rigid)
                 and self.n_channels == other.n_channels)
-
-
-def soft_constraint(stiffness, damping_ratio, inv_mass_a, inv_mass_b, dt):
-    """Catto's soft-constraint coefficients of springs (all arrays broadcast).
-
-    :returns: (gamma, soft_mass, bias_coef) with gamma = 1/(dt (c + dt k)),
-        soft_mass = 1/(W + gamma), bias_coef = dt k gamma.
-    """
-    w = inv_mass_a + inv_mass_b
-    reduced_mass = 1.0 / w
-    damping = 2.0 * reduced_mass * damping_ratio * np.sqrt(stiffness / reduced_mass)
-    gamma = 1.0 / (dt * (damping + dt * stiffness))
-    return gamma, 1.0 / (w + gamma), dt * stiffness * gamma
 
 
 class World:
@@ -109,10 +104,19 @@ class World:
     :param gravity: (n_bodies,) gravity magnitude (m/s^2), along -up.
     :param noise_std: (n_bodies,) standard deviation of the motor noise.
     :param noise_keys: (n_bodies,) uint64 keys of the motor-noise streams.
+    :param dt: control step (s): motor commands and noise change once a step.
+    :param solver: a :class:`Solver`, a preset name (``"converged"``, the
+        default, or ``"paper"``) or a spec string.
+    :param restitution: of the floor.
+    :param bounce_speed: approach speed (m/s) below which contacts do not bounce.
+    :param sliding_speed: tangential speed (m/s) above which friction is halved.
+    :param omega: angular frequency of the channels' sines (rad/s).
+    :param actuation_step: the sines start at this step (settling before).
+    :param channel_bounds: channel values are clamped to this interval.
     """
 
-    def __init__(self, bodies, gravity, noise_std, noise_keys, *, dt=0.005,
-                 restitution=0.2, iterations=5, omega=1.0, actuation_step=0,
+    def __init__(self, bodies, gravity, noise_std, noise_keys, *, dt, solver=None,
+                 restitution=0.0, bounce_speed=0.0, sliding_speed=1e-3, omega=1.0, actuation_step=0,
                  channel_bounds=(-np.inf, np.inf)):
         bodies = list(bodies)
         if not bodies:
@@ -121,15 +125,15 @@ class World:
         for body in bodies[1:]:
             if not first.same_topology(body):
                 raise ValueError("all bodies of a World must share one topology")
+        self.solver = Solver.parse(solver)
         self.n_bodies = len(bodies)
         width = self.n_bodies if self.n_bodies < LANE_WIDTH else -(-self.n_bodies // LANE_WIDTH) * LANE_WIDTH
         lanes = bodies + [first] * (width - self.n_bodies)
         self.dt = float(dt)
-        self.restitution = float(restitution)
-        self.iterations = int(iterations)
         self.omega = float(omega)
         self.actuation_step = int(actuation_step)
         self.step = 0
+        h = self.dt / self.solver.substeps
 
         def stack(get, dtype=np.float64):
             return np.ascontiguousarray(np.stack([get(b) for b in lanes], axis=-1), dtype=dtype)
@@ -142,46 +146,75 @@ class World:
                 raise ValueError(f"expected {self.n_bodies} values, got {values.size}")
             return np.ascontiguousarray(np.concatenate([values, np.repeat(values[:1], width - self.n_bodies)]))
 
-        self.pos = stack(lambda b: b.positions.T)            # (D, N, B)
-        self.vel = np.zeros_like(self.pos)
-        self.mass = stack(lambda b: b.masses)
-        self.inv_mass = 1.0 / self.mass
-        self.radius = stack(lambda b: b.radius)
-        self.mu = stack(lambda b: b.friction)
-        # exact decay of v' = -(c / m) v over one step
-        self.drag = stack(lambda b: np.exp(-self.dt * b.drag / b.masses))
-        self.spring_a = np.ascontiguousarray(first.springs[:, 0], dtype=np.int64)
-        self.spring_b = np.ascontiguousarray(first.springs[:, 1], dtype=np.int64)
-        self.rest = stack(lambda b: b.rest)
-        stiffness = stack(lambda b: b.stiffness)
-        self.gamma, self.soft_mass, self.bias_coef = (np.ascontiguousarray(x) for x in soft_constraint(
-            stiffness, first.damping_ratio, self.inv_mass[self.spring_a], self.inv_mass[self.spring_b], self.dt))
-        self.impulse = np.zeros_like(self.rest)
-        self.act_spring = np.ascontiguousarray(first.muscle_springs, dtype=np.int64)
+        pos = stack(lambda b: b.positions.T)                 # (D, N, B)
+        mass = stack(lambda b: b.masses)
+        inv_mass = 1.0 / mass
+        spring_a = np.ascontiguousarray(first.springs[:, 0], dtype=np.int64)
+        spring_b = np.ascontiguousarray(first.springs[:, 1], dtype=np.int64)
+        self.stiffness = stack(lambda b: b.stiffness)
+        self.damping_ratio = float(first.damping_ratio)
+        w = inv_mass[spring_a] + inv_mass[spring_b]
+        # springs stiffer than a substep resolves are held at the highest frequency it does
+        self.stiffness = np.minimum(self.stiffness, (self.solver.max_omega_h / h) ** 2 / w)
+        gamma, soft_mass, bias_coef, link_mass = (np.ascontiguousarray(x) for x in soft_constraint(
+            self.stiffness, self.damping_ratio, inv_mass[spring_a], inv_mass[spring_b], h))
         channels = np.asarray(first.muscle_channels, dtype=np.int64)
-        self.act_channel = np.ascontiguousarray(channels[:, None] if channels.ndim == 1 else channels)
-        self.act_rest0 = stack(lambda b: b.muscle_rest0)
-        self.act_gain = stack(lambda b: np.asarray(b.muscle_gain, dtype=float).reshape(self.act_channel.shape))
+        act_channel = np.ascontiguousarray(channels[:, None] if channels.ndim == 1 else channels)
         self.channel_bounds = (float(channel_bounds[0]), float(channel_bounds[1]))
+        self.system = System(
+            dt=self.dt, substeps=self.solver.substeps, iterations=self.solver.iterations,
+            relax_iterations=self.solver.relax_iterations, restitution=float(restitution),
+            bounce_speed=float(bounce_speed), sliding_speed=float(sliding_speed),
+            omega=self.omega, actuation_step=self.actuation_step,
+            inv_mass=inv_mass, mass=mass, radius=stack(lambda b: b.radius), mu=stack(lambda b: b.friction),
+            # exact decay of v' = -(c / m) v over one substep
+            drag=stack(lambda b: np.exp(-h * b.drag / b.masses)), gravity=pad(gravity),
+            spring_a=spring_a, spring_b=spring_b, rigid=np.ascontiguousarray(first.rigid),
+            gamma=gamma, soft_mass=soft_mass, bias_coef=bias_coef, link_mass=link_mass,
+            act_spring=np.ascontiguousarray(first.muscle_springs, dtype=np.int64), act_channel=act_channel,
+            act_rest0=stack(lambda b: b.muscle_rest0),
+            act_gain=stack(lambda b: np.asarray(b.muscle_gain, dtype=float).reshape(act_channel.shape)),
+            ch_lo=self.channel_bounds[0], ch_hi=self.channel_bounds[1],
+            track_nodes=np.ascontiguousarray(first.track_nodes, dtype=np.int64))
         shape = (first.n_channels, width)
-        self.ch_offset = np.zeros(shape)
-        self.ch_amp = np.zeros(shape)
-        self.ch_cos = np.ones(shape)
-        self.ch_sin = np.zeros(shape)
-        self.gravity = pad(gravity)
-        self.noise_std = pad(noise_std)
-        self.noise_key = pad(noise_keys, np.uint64)
-        self.track_nodes = np.ascontiguousarray(first.track_nodes, dtype=np.int64)
-        self.track_angle = np.zeros(width)
-        up = self.pos.shape[0] - 1
-        heading = self.pos[:, self.track_nodes[0]] - self.pos[:, self.track_nodes].mean(axis=1)
-        self.track_heading = np.ascontiguousarray(heading[[0, up]])
+        self.gait = Gait(offset=np.zeros(shape), amp=np.zeros(shape), cos=np.ones(shape), sin=np.zeros(shape),
+                         noise_std=pad(noise_std), noise_key=pad(noise_keys, np.uint64))
+        up = pos.shape[0] - 1
+        tracked = self.system.track_nodes
+        heading = pos[:, tracked[0]] - pos[:, tracked].mean(axis=1)
+        self.pos = pos
+        self.vel = np.zeros_like(pos)
+        D = pos.shape[0]
+        self.state = State(pos=tuple(self.pos[d] for d in range(D)), vel=tuple(self.vel[d] for d in range(D)),
+                           rest=stack(lambda b: b.rest), impulse=np.zeros((len(spring_a), width)),
+                           angle=np.zeros(width), heading=np.ascontiguousarray(heading[[0, up]]))
 
-    # every array whose last axis is the batch: what a lane's state consists of
-    _LANE_ARRAYS = ("pos", "vel", "mass", "inv_mass", "radius", "mu", "drag", "rest", "gamma",
-                    "soft_mass", "bias_coef", "impulse", "act_rest0", "act_gain",
-                    "ch_offset", "ch_amp", "ch_cos", "ch_sin", "gravity", "noise_std",
-                    "noise_key", "track_angle", "track_heading")
+    # Arrays by name, for the envs and tests: views of the kernel's tuples.
+    mass = property(lambda self: self.system.mass)
+    inv_mass = property(lambda self: self.system.inv_mass)
+    radius = property(lambda self: self.system.radius)
+    spring_a = property(lambda self: self.system.spring_a)
+    spring_b = property(lambda self: self.system.spring_b)
+    act_rest0 = property(lambda self: self.system.act_rest0)
+    act_gain = property(lambda self: self.system.act_gain)
+    track_nodes = property(lambda self: self.system.track_nodes)
+    rest = property(lambda self: self.state.rest)
+    impulse = property(lambda self: self.state.impulse)
+    track_angle = property(lambda self: self.state.angle)
+    ch_offset = property(lambda self: self.gait.offset)
+    ch_amp = property(lambda self: self.gait.amp)
+    ch_cos = property(lambda self: self.gait.cos)
+    ch_sin = property(lambda self: self.gait.sin)
+    noise_key = property(lambda self: self.gait.noise_key)
+
+    def _lane_arrays(self):
+        """Every array whose last axis is the batch: what a lane's state consists of."""
+        arrays = [self.pos, self.vel, self.state.rest, self.state.impulse, self.state.angle, self.state.heading,
+                  self.stiffness]
+        arrays += [getattr(self.system, f) for f in ("mass", "inv_mass", "radius", "mu", "drag", "gravity",
+                                                     "gamma", "soft_mass", "bias_coef", "link_mass",
+                                                     "act_rest0", "act_gain")]
+        return arrays + list(self.gait)
 
     def copy_lanes(self, source: "World", source_lanes, lanes):
         """Overwrite ``lanes`` of this world with ``source_lanes`` of ``source``.
@@ -190,10 +223,12 @@ class World:
         that the noise they draw from now on is what they would have drawn in
         ``source`` (the noise counter is global step * channels + channel).
         """
+        if source.solver != self.solver or source.dt != self.dt:
+            raise ValueError("copy_lanes needs worlds of the same solver and step")
         lanes = np.asarray(lanes, dtype=np.int64)
         source_lanes = np.asarray(source_lanes, dtype=np.int64)
-        for name in self._LANE_ARRAYS:
-            getattr(self, name)[..., lanes] = getattr(source, name)[..., source_lanes]
+        for mine, theirs in zip(self._lane_arrays(), source._lane_arrays()):
+            mine[..., lanes] = theirs[..., source_lanes]
         with np.errstate(over="ignore"):
             shift = np.uint64((source.step - self.step) % 2**64) * np.uint64(self.ch_offset.shape[0])
             self.noise_key[lanes] = self.noise_key[lanes] + shift * np.uint64(0x9E3779B97F4A7C15)
@@ -238,21 +273,11 @@ class World:
             a[:, n:] = a[:, :1]
 
     def run(self, n_steps: int):
-        """Advance all lanes by ``n_steps`` physics steps."""
+        """Advance all lanes by ``n_steps`` control steps."""
         n_steps = int(n_steps)
         if n_steps <= 0:
             return
-        D = self.pos.shape[0]
-        simulate(tuple(self.pos[d] for d in range(D)), tuple(self.vel[d] for d in range(D)),
-                 self.inv_mass, self.mass, self.radius, self.mu, self.drag,
-                 self.spring_a, self.spring_b, self.rest, self.bias_coef, self.gamma,
-                 self.soft_mass, self.impulse,
-                 self.act_spring, self.act_channel, self.act_rest0, self.act_gain,
-                 self.ch_offset, self.ch_amp, self.ch_cos, self.ch_sin, *self.channel_bounds,
-                 self.noise_std, self.noise_key, self.gravity,
-                 self.dt, self.restitution, self.iterations, self.omega,
-                 self.step, n_steps, self.actuation_step,
-                 self.track_nodes, self.track_angle, self.track_heading)
+        simulate(self.system, self.gait, self.state, self.step, n_steps)
         self.step += n_steps
 
     @property
@@ -274,3 +299,15 @@ class World:
         n = self.n_bodies
         delta = self.pos[:, self.spring_b, :n] - self.pos[:, self.spring_a, :n]
         return np.sqrt((delta ** 2).sum(axis=0))
+
+    def energy(self) -> dict:
+        """Mechanical energy of each body (J), each (n_bodies,): kinetic, gravitational
+        (above the floor) and elastic (1/2 k (length - rest)^2), and their total."""
+        n = self.n_bodies
+        mass = self.mass[:, :n]
+        kinetic = 0.5 * (mass * (self.vel[..., :n] ** 2).sum(axis=0)).sum(axis=0)
+        gravitational = (mass * self.system.gravity[:n] * self.pos[-1, :, :n]).sum(axis=0)
+        strain = self.spring_lengths() - self.rest[:, :n]
+        elastic = 0.5 * (self.stiffness[:, :n] * strain ** 2).sum(axis=0)
+        return {"kinetic": kinetic, "gravitational": gravitational, "elastic": elastic,
+                "total": kinetic + gravitational + elastic}

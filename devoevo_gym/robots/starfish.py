@@ -34,6 +34,10 @@ from devoevo_gym.physics import Body
 DT = 0.005
 GRAVITY = 100.0
 RESTITUTION = 0.2
+# Normal approach speed (m/s) below which a contact does not bounce: keeps
+# resting nodes (which gain |g|*dt = 0.5 m/s per step) from jittering.
+BOUNCE_SPEED = 2.0
+SLIDING_SPEED = 1e-3       # friction is dynamic (halved) above this tangential speed (m/s)
 FRICTION = 0.5
 TIP_FRICTION = 1.0
 SIDE = 3.0                 # hexagon side and section width (m)
@@ -167,6 +171,7 @@ def build_body(morphology: Morphology) -> Body:
         n_channels=N_MUSCLES,
         track_nodes=HEXAGON,
         friction=friction,
+        rigid=np.isin(SPRING_KINDS, ["rigid", "diagonal", "tip"]),
     )
 
 

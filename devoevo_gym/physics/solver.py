@@ -1,0 +1,130 @@
+"""Solver settings: how many substeps and sweeps a control step takes, by name.
+
+``Solver.named("paper")`` is the literal setting of Benureau & Tani's engine
+(one 5 ms step of 5 warm-started Gauss-Seidel sweeps).  It creates energy in
+light and very stiff robots: a rigid spring of 500 kN/m between two 1/8 kg
+particles oscillates at ~2 800 rad/s, 14 radians a step, where Gauss-Seidel
+does not converge and its position bias pumps energy into the robot.  The
+default, ``"converged"``, sub-steps the control step (the paper's dt stays the
+step of control and motor noise) and relaxes the rigid links after each
+substep; ``python -m benchmarks.physics`` measures both over the morphology
+range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Solver:
+    """How the engine solves a control step.
+
+    :param substeps: solver substeps per control step (h = dt / substeps).
+    :param iterations: Gauss-Seidel sweeps per substep, with the springs' bias.
+    :param relax_iterations: sweeps after each substep's position update in
+        which rigid links are pure velocity constraints (Box2D v3's relax).
+    :param max_omega_h: springs whose natural frequency exceeds this many
+        radians per substep are held at that frequency (their stiffness
+        lowered to what the substep resolves); ``inf`` = never.
+    :param name: the preset's name, if it is one.
+    """
+
+    substeps: int = 1
+    iterations: int = 5
+    relax_iterations: int = 0
+    max_omega_h: float = math.inf
+    name: str | None = None
+
+    def __post_init__(self):
+        for key, low in (("substeps", 1), ("iterations", 1), ("relax_iterations", 0)):
+            value = getattr(self, key)
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:
+                raise ValueError(f"Solver.{key} must be an integer >= {low}, got {value!r}")
+
+    @property
+    def sweeps(self) -> int:
+        """Sweeps over the springs per control step (a cost unit)."""
+        return self.substeps * (1 + self.iterations + self.relax_iterations)
+
+    @property
+    def spec(self) -> str:
+        """The preset's name, or ``"substeps=..,iterations=..,relax=.."``; :meth:`parse` reads both."""
+        if self.name is not None:
+            return self.name
+        spec = f"substeps={self.substeps},iterations={self.iterations},relax={self.relax_iterations}"
+        return spec if math.isinf(self.max_omega_h) else f"{spec},cap={self.max_omega_h:g}"
+
+    @classmethod
+    def named(cls, name: str) -> "Solver":
+        try:
+            return SOLVERS[name]
+        except KeyError:
+            raise ValueError(f"unknown solver {name!r}; use one of {sorted(SOLVERS)} or "
+                             f"'substeps=N,iterations=N,relax=N'") from None
+
+    @classmethod
+    def parse(cls, spec) -> "Solver":
+        """A ``Solver``, a preset name, or ``"substeps=4,iterations=1,relax=1"``."""
+        if isinstance(spec, Solver):
+            return spec
+        if spec is None:
+            return SOLVERS[DEFAULT_SOLVER]
+        if not isinstance(spec, str):
+            raise ValueError(f"a solver is a name ({sorted(SOLVERS)}) or a Solver, got {spec!r}")
+        spec = spec.strip()
+        if "=" not in spec:
+            return cls.named(spec)
+        keys = {"substeps": "substeps", "iterations": "iterations", "relax": "relax_iterations",
+                "cap": "max_omega_h"}
+        values = {}
+        for part in spec.split(","):
+            key, _, value = part.partition("=")
+            key = key.strip()
+            if key == "cap":
+                values["max_omega_h"] = float(value)
+                continue
+            if key not in keys or not value.strip().isdigit():
+                raise ValueError(f"cannot read solver {spec!r}: expected 'substeps=N,iterations=N,relax=N' "
+                                 f"(any of them, non-negative integers)")
+            values[keys[key]] = int(value)
+        solver = cls(**values)
+        for preset in SOLVERS.values():       # a spelled-out preset gets its name
+            if dataclasses.replace(preset, name=None) == solver:
+                return preset
+        return solver
+
+
+SOLVERS = {
+    "paper": Solver(substeps=1, iterations=5, relax_iterations=0, name="paper"),
+    # chosen by measurement (python -m benchmarks.physics; README "Physics"): 4 substeps of 2
+    # sweeps resolve every spring of the supported range but the rigid links of light robots,
+    # which the cap holds at 2 radians a substep (still >= 4x as stiff as their muscles)
+    "converged": Solver(substeps=4, iterations=2, relax_iterations=0, max_omega_h=2.0, name="converged"),
+}
+DEFAULT_SOLVER = "converged"
+
+
+def soft_constraint(stiffness, damping_ratio, inv_mass_a, inv_mass_b, h):
+    """Catto's soft-constraint coefficients of springs over a (sub)step ``h`` (arrays broadcast).
+
+    :returns: (gamma, soft_mass, bias_coef, link_mass) with gamma = 1/(h (c + h k)),
+        soft_mass = 1/(W + gamma), bias_coef = h k gamma and link_mass = 1/W.
+    """
+    w = inv_mass_a + inv_mass_b
+    reduced_mass = 1.0 / w
+    damping = 2.0 * reduced_mass * damping_ratio * np.sqrt(stiffness / reduced_mass)
+    gamma = 1.0 / (h * (damping + h * stiffness))
+    return gamma, 1.0 / (w + gamma), h * stiffness * gamma, reduced_mass
+
+
+def spring_frequency(stiffness, inv_mass_a, inv_mass_b):
+    """Natural angular frequency sqrt(k W) of each spring (rad/s)."""
+    return np.sqrt(np.asarray(stiffness) * (np.asarray(inv_mass_a) + np.asarray(inv_mass_b)))
+
+
+__all__ = ["Solver", "SOLVERS", "DEFAULT_SOLVER", "soft_constraint", "spring_frequency"]
