@@ -20,7 +20,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from devoevo_gym.morphology import Morphology
-from devoevo_gym.physics import World
+from devoevo_gym.physics import Solver, World
 
 DIVERGED_REWARD = 0.0               # reward of an episode whose simulation blew up
 MAX_COORDINATE = 1e6                # |position| beyond this (m) counts as diverged
@@ -84,7 +84,8 @@ class HumanViewer:
 class RobotEnv(gym.Env):
     """Morphology bookkeeping and the human viewer, shared by the single envs."""
 
-    def _init_common(self, morphology, motor_noise, render_mode):
+    def _init_common(self, morphology, motor_noise, render_mode, solver=None):
+        self.solver = Solver.parse(solver)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; use one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
@@ -115,9 +116,10 @@ class RobotEnv(gym.Env):
 class RobotVectorEnv(VectorEnv):
     """Seeding and morphology bookkeeping shared by the vector envs."""
 
-    def __init__(self, num_envs: int, morphology=None, motor_noise: bool = True):
+    def __init__(self, num_envs: int, morphology=None, motor_noise: bool = True, solver=None):
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.solver = Solver.parse(solver)
         self.num_envs = int(num_envs)
         self.motor_noise = bool(motor_noise)
         adult = Morphology.coerce(morphology) if morphology is not None else Morphology()
@@ -209,10 +211,11 @@ class ClosedLoopEnv(_ClosedLoopRobot, RobotEnv):
     ``step`` holds the commands for ``frame_skip`` physics steps; the reward is
     the centre's x progress during the step."""
 
-    def _init_closed_loop(self, morphology, frame_skip, motor_noise, render_mode, action_space, obs_size):
+    def _init_closed_loop(self, morphology, frame_skip, motor_noise, render_mode, action_space, obs_size,
+                          solver=None):
         self.frame_skip = self._check_frame_skip(frame_skip)
         self.metadata = dict(self.metadata, render_fps=max(1, round(1 / (self.frame_skip * self.dt))))
-        self._init_common(morphology, motor_noise, render_mode)
+        self._init_common(morphology, motor_noise, render_mode, solver)
         self.observation_space = spaces.Box(-np.inf, np.inf, (obs_size,), np.float32)
         self.action_space = action_space
         self.world = None
@@ -277,14 +280,14 @@ class ClosedLoopVectorEnv(_ClosedLoopRobot, RobotVectorEnv):
     """
 
     def _init_closed_loop(self, num_envs, morphology, frame_skip, motor_noise, render_mode, autoreset_mode,
-                          action_space, obs_size):
+                          action_space, obs_size, solver=None):
         self.frame_skip = self._check_frame_skip(frame_skip)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; use 'rgb_array'")
         autoreset_mode = AutoresetMode(autoreset_mode)
         if autoreset_mode == AutoresetMode.DISABLED:
             raise ValueError("autoreset_mode must be NEXT_STEP or SAME_STEP")
-        RobotVectorEnv.__init__(self, num_envs, morphology, motor_noise)
+        RobotVectorEnv.__init__(self, num_envs, morphology, motor_noise, solver)
         self.metadata = dict(self.metadata, autoreset_mode=autoreset_mode)
         self.render_mode = render_mode
         self.single_observation_space = spaces.Box(-np.inf, np.inf, (obs_size,), np.float32)

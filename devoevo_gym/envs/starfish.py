@@ -32,13 +32,18 @@ def _body(morphology: Morphology):
     return sf.build_body(morphology)
 
 
-def make_world(morphologies, noise_keys, noise_std: float = sf.MOTOR_NOISE_STD) -> World:
-    """A World holding one starfish per morphology, with its motor-noise key."""
+def make_world(morphologies, noise_keys, noise_std: float = sf.MOTOR_NOISE_STD, solver=None) -> World:
+    """A World holding one starfish per morphology, with its motor-noise key.
+
+    :param solver: a solver name (``"converged"``, the default; ``"paper"``) or
+        :class:`~devoevo_gym.physics.Solver`.
+    """
     morphologies = [Morphology.coerce(m) for m in morphologies]
     return World([_body(m) for m in morphologies],
                  gravity=[sf.GRAVITY * m.gravity for m in morphologies],
                  noise_std=noise_std, noise_keys=np.asarray(noise_keys, dtype=np.uint64),
-                 dt=sf.DT, restitution=sf.RESTITUTION, actuation_step=sf.SETTLE_STEPS)
+                 dt=sf.DT, solver=solver, restitution=sf.RESTITUTION, bounce_speed=sf.BOUNCE_SPEED,
+                 sliding_speed=sf.SLIDING_SPEED, actuation_step=sf.SETTLE_STEPS)
 
 
 def episode_steps(episode_time: float) -> int:
@@ -105,13 +110,13 @@ def _check_growth(size):
     return float(size)
 
 
-def _gait_world(morphologies, keys, noise_std, growth_start_size):
+def _gait_world(morphologies, keys, noise_std, growth_start_size, solver):
     """The World of a gait episode and its growth (None, or start and end sizes)."""
     if growth_start_size is None:
-        return make_world(morphologies, keys, noise_std), None
+        return make_world(morphologies, keys, noise_std, solver), None
     children = [dataclasses.replace(m, size=growth_start_size) for m in morphologies]
     ends = np.array([m.size for m in morphologies])
-    return make_world(children, keys, noise_std), (np.full(len(ends), growth_start_size), ends)
+    return make_world(children, keys, noise_std, solver), (np.full(len(ends), growth_start_size), ends)
 
 
 def draw_starfish(world: World, lane: int = 0, width: int = 640, height: int = 400) -> np.ndarray:
@@ -178,6 +183,7 @@ class StarfishGaitEnv(RobotEnv):
     | episode_time  | 60.0         | episode length in s (settling included)   |
     | growth_start_size | None     | evo-devo: grow within the episode from this size (10 s) to the morphology's (40 s) |
     | render_mode   | None         | "rgb_array" or "human"                    |
+    | solver        | "converged"  | "paper": the authors' literal 5 ms step of 5 sweeps, which creates energy in light and stiff robots (see :mod:`devoevo_gym.physics.solver`) |
 
     ``set_morphology(m)`` changes the morphology from the next ``reset``.
 
@@ -193,10 +199,10 @@ class StarfishGaitEnv(RobotEnv):
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": RENDER_FPS}
 
     def __init__(self, morphology=None, motor_noise: bool = True, episode_time: float = sf.EPISODE_TIME,
-                 growth_start_size=None, render_mode=None):
+                 growth_start_size=None, render_mode=None, solver=None):
         self.steps = episode_steps(episode_time)
         self.growth_start_size = _check_growth(growth_start_size)
-        self._init_common(morphology, motor_noise, render_mode)
+        self._init_common(morphology, motor_noise, render_mode, solver)
         self.observation_space = MORPHOLOGY_SPACE
         self.action_space = GENOTYPE_SPACE
         self._key = None
@@ -214,7 +220,7 @@ class StarfishGaitEnv(RobotEnv):
         genotype = check_action_array(action, GENOTYPE_SPACE.shape, "StarfishGait")
         genotype = sf.check_genotypes(genotype)
         world, growth = _gait_world([self.morphology], [self._key], sf.MOTOR_NOISE_STD * self.motor_noise,
-                                    self.growth_start_size)
+                                    self.growth_start_size, self.solver)
         on_frame = None
         if self.render_mode is not None:
             self.episode_frames = []
@@ -233,7 +239,7 @@ class StarfishGaitEnv(RobotEnv):
         if self.render_mode == "rgb_array":
             if self.episode_frames:
                 return self.episode_frames[-1]
-            world = make_world([self.morphology], [0], 0.0)
+            world = make_world([self.morphology], [0], 0.0, self.solver)
             return draw_starfish(world)
         return None
 
@@ -253,11 +259,11 @@ class StarfishGaitVectorEnv(RobotVectorEnv):
     metadata = {"render_modes": [], "render_fps": RENDER_FPS, "autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, num_envs: int = 1, morphology=None, motor_noise: bool = True,
-                 episode_time: float = sf.EPISODE_TIME, growth_start_size=None, render_mode=None):
+                 episode_time: float = sf.EPISODE_TIME, growth_start_size=None, render_mode=None, solver=None):
         if render_mode is not None:
             raise ValueError("StarfishGaitVectorEnv does not render; use the single env or "
                              "devoevo_gym.rendering.record_gait for videos")
-        super().__init__(num_envs, morphology, motor_noise)
+        super().__init__(num_envs, morphology, motor_noise, solver)
         self.steps = episode_steps(episode_time)
         self.growth_start_size = _check_growth(growth_start_size)
         self.render_mode = None
@@ -282,7 +288,7 @@ class StarfishGaitVectorEnv(RobotVectorEnv):
         genotypes = check_action_array(actions, self.action_space.shape, "StarfishGait vector env")
         genotypes = sf.check_genotypes(genotypes)
         world, growth = _gait_world(self.morphologies, self._keys, sf.MOTOR_NOISE_STD * self.motor_noise,
-                                    self.growth_start_size)
+                                    self.growth_start_size, self.solver)
         result = run_gaits(world, genotypes, steps=self.steps, growth=growth)
         final_obs = self._observations()
         n = self.num_envs
@@ -308,7 +314,8 @@ class _StarfishClosedLoop:
     episode_steps = sf.EPISODE_STEPS
 
     def _settled_world(self, morphologies, rngs) -> World:
-        world = make_world(morphologies, [new_key(r) for r in rngs], sf.MOTOR_NOISE_STD * self.motor_noise)
+        world = make_world(morphologies, [new_key(r) for r in rngs], sf.MOTOR_NOISE_STD * self.motor_noise,
+                           self.solver)
         world.run(sf.SETTLE_STEPS)
         return world
 
@@ -398,8 +405,9 @@ class StarfishEnv(_StarfishClosedLoop, ClosedLoopEnv):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": RENDER_FPS}
 
-    def __init__(self, morphology=None, frame_skip: int = 10, motor_noise: bool = True, render_mode=None):
-        self._init_closed_loop(morphology, frame_skip, motor_noise, render_mode, COMMAND_SPACE, OBS_SIZE)
+    def __init__(self, morphology=None, frame_skip: int = 10, motor_noise: bool = True, render_mode=None,
+                 solver=None):
+        self._init_closed_loop(morphology, frame_skip, motor_noise, render_mode, COMMAND_SPACE, OBS_SIZE, solver)
 
 
 class StarfishVectorEnv(_StarfishClosedLoop, ClosedLoopVectorEnv):
@@ -417,6 +425,7 @@ class StarfishVectorEnv(_StarfishClosedLoop, ClosedLoopVectorEnv):
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, morphology=None, frame_skip: int = 10,
-                 motor_noise: bool = True, render_mode=None, autoreset_mode=AutoresetMode.NEXT_STEP):
+                 motor_noise: bool = True, render_mode=None, autoreset_mode=AutoresetMode.NEXT_STEP,
+                 solver=None):
         self._init_closed_loop(num_envs, morphology, frame_skip, motor_noise, render_mode, autoreset_mode,
-                               COMMAND_SPACE, OBS_SIZE)
+                               COMMAND_SPACE, OBS_SIZE, solver)

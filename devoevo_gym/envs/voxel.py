@@ -21,12 +21,16 @@ GROWTH_STEPS = round(0.01 / vx.DT)      # evo-devo: sizes and phases updated eve
 FRAME_STEPS = round(0.05 / vx.DT)       # a rendered frame every 50 ms (20 fps)
 
 
-def make_world(morphologies, start_sizes) -> World:
-    """A World of voxel robots (no motor noise: Kriegman et al. have none)."""
+def make_world(morphologies, start_sizes, solver=None) -> World:
+    """A World of voxel robots (no motor noise: Kriegman et al. have none).
+
+    :param solver: a solver name (``"converged"``, the default; ``"paper"``:
+        one 2 ms step of 5 sweeps) or :class:`~devoevo_gym.physics.Solver`.
+    """
     morphologies = [Morphology.coerce(m) for m in morphologies]
     bodies = [vx.build_body(m, s) for m, s in zip(morphologies, start_sizes)]
     return World(bodies, gravity=[vx.GRAVITY * m.gravity for m in morphologies], noise_std=0.0,
-                 noise_keys=np.zeros(len(bodies), np.uint64), dt=vx.DT, restitution=0.0,
+                 noise_keys=np.zeros(len(bodies), np.uint64), dt=vx.DT, solver=solver, restitution=0.0,
                  omega=2 * np.pi * vx.FREQUENCY, actuation_step=SETTLE_STEPS, channel_bounds=vx.SCALE_BOUNDS)
 
 
@@ -130,10 +134,10 @@ class VoxelGaitEnv(RobotEnv):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": round(1 / (FRAME_STEPS * vx.DT))}
 
-    def __init__(self, encoding: str = "evo", morphology=None, render_mode=None):
+    def __init__(self, encoding: str = "evo", morphology=None, render_mode=None, solver=None):
         self.genes = vx.n_genes(encoding)
         self.encoding = encoding
-        self._init_common(morphology, False, render_mode)
+        self._init_common(morphology, False, render_mode, solver)
         self.observation_space = MORPHOLOGY_SPACE
         self.action_space = spaces.Box(0.0, 1.0, (self.genes,), np.float32)
         self._ready = False
@@ -148,7 +152,7 @@ class VoxelGaitEnv(RobotEnv):
         if not self._ready:
             raise RuntimeError("call reset() before step()")
         genes = vx.decode(check_action_array(action, self.action_space.shape, "VoxelGait"), self.encoding)
-        world = make_world([self.morphology], genes["size_start"])
+        world = make_world([self.morphology], genes["size_start"], self.solver)
         on_chunk = None
         if self.render_mode is not None:
             self.episode_frames = []
@@ -169,7 +173,7 @@ class VoxelGaitEnv(RobotEnv):
             if self.episode_frames:
                 return self.episode_frames[-1]
             n = int(np.prod(vx.LATTICE))
-            world = make_world([self.morphology], [np.ones(n)])
+            world = make_world([self.morphology], [np.ones(n)], self.solver)
             _set_voxels(world, np.ones((1, n)), np.zeros((1, n)))
             return draw_voxel_robot(world)
         return None
@@ -180,10 +184,10 @@ class VoxelGaitVectorEnv(RobotVectorEnv):
 
     metadata = {"render_modes": [], "render_fps": 20, "autoreset_mode": AutoresetMode.SAME_STEP}
 
-    def __init__(self, num_envs: int = 1, encoding: str = "evo", morphology=None, render_mode=None):
+    def __init__(self, num_envs: int = 1, encoding: str = "evo", morphology=None, render_mode=None, solver=None):
         if render_mode is not None:
             raise ValueError("VoxelGaitVectorEnv does not render")
-        super().__init__(num_envs, morphology, False)
+        super().__init__(num_envs, morphology, False, solver)
         self.encoding = encoding
         self.render_mode = None
         self.single_observation_space = MORPHOLOGY_SPACE
@@ -203,7 +207,7 @@ class VoxelGaitVectorEnv(RobotVectorEnv):
             raise RuntimeError("call reset() before step()")
         genes = vx.decode(check_action_array(actions, self.action_space.shape, "VoxelGait vector env"),
                           self.encoding)
-        result = run_voxel_gaits(make_world(self.morphologies, genes["size_start"]), genes)
+        result = run_voxel_gaits(make_world(self.morphologies, genes["size_start"], self.solver), genes)
         n = self.num_envs
         infos = {k: result[k] for k in ("distance", "revolutions", "rolled", "finite")}
         infos["diverged"] = ~result["finite"]
@@ -234,7 +238,7 @@ class _VoxelClosedLoop:
 
     def _settled_world(self, morphologies, rngs) -> World:
         # deterministic (no motor noise): the RNGs are not drawn from
-        world = make_world(morphologies, [np.ones(N_VOXELS)] * len(morphologies))
+        world = make_world(morphologies, [np.ones(N_VOXELS)] * len(morphologies), self.solver)
         world.set_offsets(np.ones((N_VOXELS, len(morphologies))))
         world.run(SETTLE_STEPS)
         return world
@@ -312,8 +316,9 @@ class VoxelEnv(_VoxelClosedLoop, ClosedLoopEnv):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
 
-    def __init__(self, morphology=None, frame_skip: int = 10, render_mode=None):
-        self._init_closed_loop(morphology, frame_skip, False, render_mode, VOXEL_COMMAND_SPACE, VOXEL_OBS_SIZE)
+    def __init__(self, morphology=None, frame_skip: int = 10, render_mode=None, solver=None):
+        self._init_closed_loop(morphology, frame_skip, False, render_mode, VOXEL_COMMAND_SPACE, VOXEL_OBS_SIZE,
+                               solver)
 
 
 class VoxelVectorEnv(_VoxelClosedLoop, ClosedLoopVectorEnv):
@@ -323,6 +328,6 @@ class VoxelVectorEnv(_VoxelClosedLoop, ClosedLoopVectorEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, morphology=None, frame_skip: int = 10, render_mode=None,
-                 autoreset_mode=AutoresetMode.NEXT_STEP):
+                 autoreset_mode=AutoresetMode.NEXT_STEP, solver=None):
         self._init_closed_loop(num_envs, morphology, frame_skip, False, render_mode, autoreset_mode,
-                               VOXEL_COMMAND_SPACE, VOXEL_OBS_SIZE)
+                               VOXEL_COMMAND_SPACE, VOXEL_OBS_SIZE, solver)
