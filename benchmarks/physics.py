@@ -1,0 +1,167 @@
+"""Physics validation of the solvers: rest, energy and convergence over the morphology range.
+
+    python -m benchmarks.physics                      # the default solver and "paper"
+    python -m benchmarks.physics --gaits 200 --out docs/physics
+    python -m benchmarks.physics --solver substeps=3,iterations=1,relax=1,cap=2
+
+Prints, for each solver, the rest table (zero-amplitude gaits, without and
+with motor noise), the energy table (a passive drop) and the convergence table
+(random gaits against the reference at dt/4 with 20 sweeps, and that reference
+against a finer one), and writes the energy-vs-time figure of mass 1/8.  The
+criteria are those of :mod:`devoevo_gym.validation`.  Reference results are
+cached (``--cache``) because they cost 14-28x the default solver.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import time
+from pathlib import Path
+
+import numpy as np
+
+from devoevo_gym import validation as v
+from devoevo_gym.physics import DEFAULT_SOLVER, Solver
+
+NOISE_SEEDS = tuple(range(8))
+
+
+def _cached(cache: Path | None, key: str, compute):
+    if cache is None:
+        return compute()
+    path = cache / (hashlib.sha1(key.encode()).hexdigest()[:16] + ".npz")
+    if path.exists():
+        with np.load(path) as data:
+            return {k: data[k] for k in data.files}
+    result = compute()
+    cache.mkdir(parents=True, exist_ok=True)
+    np.savez(path, **{k: np.asarray(x) for k, x in result.items()})
+    return result
+
+
+def rest_table(solver: Solver, reference: dict, noisy_reference: dict) -> tuple[list[str], bool]:
+    """Markdown rows of the rest and energy checks for one solver, and whether the supported range passes."""
+    quiet = v.rest(solver, v.GRID.values())
+    noisy = v.rest(solver, v.GRID.values(), seeds=NOISE_SEEDS, noise=True)
+    wander = np.abs(noisy["distance"]).max(axis=1)
+    turns = np.abs(noisy["turns"]).max(axis=1)
+    wander_ref = np.abs(noisy_reference["distance"]).max(axis=1)
+    turns_ref = np.abs(noisy_reference["turns"]).max(axis=1)
+    rows, ok = [], True
+    for i, name in enumerate(v.GRID):
+        supported = name not in v.UNSUPPORTED
+        checks = {
+            "distance": abs(quiet["distance"][i, 0]) < 0.1,
+            # the adult's upward tentacles swing for minutes: compare with the reference's swing
+            "kinetic": quiet["kinetic"][i, 0] < max(1.0, 1.1 * reference["kinetic"][i, 0]),
+            "energy": quiet["energy_rise"][i, 0] <= 0.01,
+            "strain": quiet["strain"][i, 0] <= reference["strain"][i, 0] + 0.01,
+            # the noise moves light and stiff robots for real: 5 m and 0.05 turns, or twice the reference's
+            "noise": wander[i] <= max(5.0, 2 * wander_ref[i]) and turns[i] < max(0.05, 2 * turns_ref[i]),
+        }
+        passed = all(checks.values())
+        ok &= passed or not supported
+        rows.append(
+            f"| {name}{'' if supported else ' (outside the range)'} | {quiet['distance'][i, 0]:+.3f} | "
+            f"{quiet['kinetic'][i, 0]:.3g} ({reference['kinetic'][i, 0]:.3g}) | "
+            f"{100 * quiet['energy_rise'][i, 0]:.2g} | "
+            f"{100 * quiet['strain'][i, 0]:.2f} ({100 * reference['strain'][i, 0]:.2f}) | "
+            f"{wander[i]:.2f} ({wander_ref[i]:.2f}) | {turns[i]:.3f} ({turns_ref[i]:.3f}) | "
+            f"{'pass' if passed else 'FAIL: ' + ', '.join(k for k, good in checks.items() if not good)} |")
+    return rows, ok
+
+
+def convergence_table(solver: Solver, refs: dict, finer: dict, gaits: int) -> tuple[list[str], bool]:
+    rows, ok = [], True
+    for name, morphology in v.CONVERGENCE.items():
+        result = v.random_gaits(solver, morphology, gaits)
+        ref, fine = refs[name], finer[name]
+        agreement = v.compare(fine["fitness"], ref["fitness"], fine["rolled"], ref["rolled"])["spearman"]
+        row = v.compare(result["fitness"], ref["fitness"], result["rolled"], ref["rolled"])
+        passed = v.convergence_passes(row, agreement)
+        ok &= passed
+        rows.append(f"| {name} | {row['median']:.2f} ({row['median_reference']:.2f}) | "
+                    f"{row['p90']:.1f} ({row['p90_reference']:.1f}) | {row['ks_p']:.2f} | "
+                    f"{100 * row['rolling']:.0f} % ({100 * row['rolling_reference']:.0f} %) | "
+                    f"{row['spearman']:.2f} ({agreement:.2f}) | {'pass' if passed else 'FAIL'} |")
+    return rows, ok
+
+
+def energy_figure(solvers, out: Path, seconds: float = 20.0):
+    """Total mechanical energy of a passive drop at mass 1/8 over time, one line per solver."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for solver in solvers:
+        r = v.rest(solver, [v.GRID["mass 1/8"]], seconds=seconds, sample_every=5)
+        energy = r["energy"][:, 0, 0]
+        ax.plot(r["times"], energy / 1e3, label=f"{solver.spec} ({solver.sweeps} sweeps / 5 ms)")
+    ax.set_yscale("symlog", linthresh=0.1)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("mechanical energy (kJ)")
+    ax.set_title("Passive drop of the starfish at mass 1/8, no motor noise")
+    ax.legend()
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    for ext in ("png", "svg"):
+        fig.savefig(out / f"energy_mass_1_8.{ext}", dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--solver", action="append", help="solver(s) to validate (default: the default and paper)")
+    parser.add_argument("--gaits", type=int, default=200, help="random gaits per morphology for convergence")
+    parser.add_argument("--out", type=Path, help="write validation.md and the energy figure here")
+    parser.add_argument("--cache", type=Path, default=Path(".physics-cache"), help="reference results cache")
+    parser.add_argument("--skip-convergence", action="store_true")
+    args = parser.parse_args(argv)
+    solvers = [Solver.parse(s) for s in (args.solver or [DEFAULT_SOLVER, "paper"])]
+
+    start = time.perf_counter()
+    reference = _cached(args.cache, "rest:" + v.REFERENCE.spec, lambda: v.rest(v.REFERENCE, v.GRID.values()))
+    noisy_reference = _cached(args.cache, "noisy-rest:" + v.REFERENCE.spec, lambda: v.rest(
+        v.REFERENCE, v.GRID.values(), seeds=NOISE_SEEDS, noise=True))
+    lines = [f"Reference: `{v.REFERENCE.spec}` ({v.REFERENCE.sweeps} sweeps a 5 ms step); finer reference "
+             f"`{v.FINER_REFERENCE.spec}`.", ""]
+    all_ok = {}
+    for solver in solvers:
+        rows, ok = rest_table(solver, reference, noisy_reference)
+        lines += [f"### `{solver.spec}`: rest and energy ({solver.sweeps} sweeps a 5 ms step)", "",
+                  "| morphology | distance, no noise (m) | KE at 60 s (J) (ref.) | energy rise (%) | "
+                  "worst rigid strain after settling (%) (ref.) | max distance, noise, 8 seeds (m) (ref.) | "
+                  "max turns, noise (ref.) | |",
+                  "|---|---|---|---|---|---|---|---|", *rows, ""]
+        all_ok[solver.spec] = ok
+        print("\n".join(lines[-len(rows) - 5:]), flush=True)
+    if not args.skip_convergence:
+        refs = {name: _cached(args.cache, f"gaits:{v.REFERENCE.spec}:{name}:{args.gaits}",
+                              lambda m=m: v.random_gaits(v.REFERENCE, m, args.gaits))
+                for name, m in v.CONVERGENCE.items()}
+        finer = {name: _cached(args.cache, f"gaits:{v.FINER_REFERENCE.spec}:{name}:{args.gaits}",
+                               lambda m=m: v.random_gaits(v.FINER_REFERENCE, m, args.gaits))
+                 for name, m in v.CONVERGENCE.items()}
+        for solver in solvers:
+            rows, ok = convergence_table(solver, refs, finer, args.gaits)
+            lines += [f"### `{solver.spec}`: convergence, {args.gaits} random gaits with motor noise", "",
+                      "| morphology | median fitness (m) (ref.) | 90th percentile (m) (ref.) | KS p | rolling (ref.) | "
+                      "Spearman (references' own) | |", "|---|---|---|---|---|---|---|", *rows, ""]
+            all_ok[solver.spec] &= ok
+            print("\n".join(lines[-len(rows) - 5:]), flush=True)
+    lines.append("Verdict: " + ", ".join(f"`{s}` {'passes' if ok else 'fails'}" for s, ok in all_ok.items())
+                 + " (over the supported range).")
+    print(lines[-1])
+    if args.out is not None:
+        energy_figure(solvers, args.out)
+        (args.out / "validation.md").write_text("\n".join(lines) + "\n")
+        print(f"wrote {args.out}/validation.md and energy_mass_1_8.png")
+    print(f"({time.perf_counter() - start:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
