@@ -55,7 +55,8 @@ def cmd_evolve(args) -> int:
         out = Path(args.out)
         tasks = experiment.condition_tasks(out, args.schedule, args.generations, experiment.parse_seeds(args.seeds),
                                            args.population, args.optimizer, args.checkpoint_every,
-                                           episode_time=args.episode_time, env_id=args.env, encoding=args.encoding)
+                                           episode_time=args.episode_time, env_id=args.env, encoding=args.encoding,
+                                           solver=args.solver)
         dirs = [out]
     figure = experiment.evolve(tasks, dirs, out, executor=args.executor, workers=args.workers,
                                address=args.address, quiet=args.quiet)
@@ -163,6 +164,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="a gait env: DevoEvo/StarfishGait-v0, DevoEvo/VoxelGait-v0, or module:ID / "
                              "path/to/file.py:ID for one that module registers")
     evolve.add_argument("--encoding", choices=["evo", "evo-devo"], help="voxel genotype encoding")
+    evolve.add_argument("--solver", help="physics solver: converged (default) or paper (the authors' literal "
+                                         "5 ms step of 5 sweeps, which creates energy in light and stiff robots)")
     evolve.add_argument("--workers", type=_positive_int, default=1, help="parallel runs")
     evolve.add_argument("--executor", choices=["local", "ray"], default="local")
     evolve.add_argument("--address", help="Ray cluster address (default: start a local one)")

@@ -21,6 +21,7 @@ import gymnasium as gym
 from agents import records
 from agents.plugins import resolve_env_id
 from agents.runner import RunConfig, resolve_optimizer, run_state
+from devoevo_gym.physics import DEFAULT_SOLVER
 from devoevo_gym.development import parse_schedule
 
 EVO_DEVO_REEVALUATION = 50      # the paper's evo-devo: its last 50 generations again on the adult robot
@@ -86,11 +87,12 @@ def _check_env(env_id: str) -> None:
 
 def condition_tasks(out, schedule, generations, seeds, population=None, optimizer="mu-lambda",
                     checkpoint_every=50, condition=None, optimizer_kwargs=None, episode_time=None,
-                    env_id=DEFAULT_ENV, encoding=None):
+                    env_id=DEFAULT_ENV, encoding=None, solver=None):
     """The (RunConfig, run_dir) of every seed of one condition.
 
     :param population: the optimiser's ``--population`` text (mu-lambda ``5+15``, afpo ``30``,
         cma ``20``); None for the optimiser's default.
+    :param solver: the physics solver (default ``"converged"``; ``"paper"`` for the literal setting).
     :param schedule: a schedule string, or ``evo-devo:SIZE`` for the paper's evo-devo
         (growth within episodes, none across generations, the last 50 generations
         re-evaluated on the adult robot).
@@ -114,12 +116,13 @@ def condition_tasks(out, schedule, generations, seeds, population=None, optimize
         schedule, reevaluation = "adult", min(EVO_DEVO_REEVALUATION, generations)
     return [(RunConfig(seed=s, generations=generations, schedule=schedule, optimizer=optimizer,
                        optimizer_kwargs=kwargs, checkpoint_every=checkpoint_every, condition=name,
-                       env_id=env_id, env_kwargs=env_kwargs, adult_reevaluation=reevaluation),
+                       env_id=env_id, env_kwargs=env_kwargs, adult_reevaluation=reevaluation,
+                       solver=solver or DEFAULT_SOLVER),
              out / run_dir_name(s)) for s in seeds]
 
 
 EXPERIMENT_SETTINGS = {"out", "generations", "seeds", "population", "optimizer", "checkpoint_every",
-                       "episode_time", "env", "encoding", "conditions"}
+                       "episode_time", "env", "encoding", "solver", "conditions"}
 
 
 def load_experiment(path) -> dict:
@@ -149,11 +152,19 @@ def experiment_tasks(spec: dict, out=None):
     out = Path(out or spec["out"])
     seeds = parse_seeds(spec["seeds"])
     tasks, dirs = [], []
-    for name, schedule in spec["conditions"].items():
+    for name, condition in spec["conditions"].items():
+        # a condition is a schedule string, or a table {schedule = "...", solver = "paper"}
+        schedule, solver = condition, spec.get("solver")
+        if isinstance(condition, dict):
+            unknown = set(condition) - {"schedule", "solver"}
+            if "schedule" not in condition or unknown:
+                raise ValueError(f"condition {name!r}: a table takes 'schedule' and optionally 'solver', "
+                                 f"got {sorted(condition)}")
+            schedule, solver = condition["schedule"], condition.get("solver", solver)
         tasks += condition_tasks(out / name, schedule, int(spec["generations"]), seeds, spec.get("population"),
                                  spec.get("optimizer", "mu-lambda"), int(spec.get("checkpoint_every", 50)), name,
                                  episode_time=spec.get("episode_time"), env_id=spec.get("env", DEFAULT_ENV),
-                                 encoding=spec.get("encoding"))
+                                 encoding=spec.get("encoding"), solver=solver)
         dirs.append(out / name)
     return tasks, dirs, out
 
@@ -248,7 +259,7 @@ def replay(run_dir, video, generation=None, seed: int = 0) -> dict:
     best = rows.loc[rows.fitness.idxmax()]
     morphology = Morphology(best["size"], best["stiffness"], best["mass"], best["gravity"])
     info = record_gait(np.asarray(best.genotype, dtype=np.float32), video, morphology=morphology,
-                       seed=seed, env_id=resolve_env_id(config.env_id), **config.env_kwargs)
+                       seed=seed, env_id=resolve_env_id(config.env_id), **config.env_options)
     voxel = "Voxel" in config.env_id
     return {"generation": generation, "member": int(best.member), "fitness": float(best.fitness), "info": info,
             "unit": "body lengths" if voxel else "m", "exact": voxel, "video": video}

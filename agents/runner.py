@@ -36,6 +36,7 @@ from agents import records
 from agents.base import Optimizer
 from agents.plugins import load_attribute, resolve_env_id
 from devoevo_gym.development import parse_schedule
+from devoevo_gym.physics import DEFAULT_SOLVER, Solver
 from devoevo_gym.wrappers import MorphologyScheduleVector
 
 PROGRESS_EVERY_S = 1.0
@@ -85,6 +86,8 @@ class RunConfig:
         of this many last generations again on the adult robot without
         within-episode growth (the paper's evo-devo comparison), into
         ``_adult_reevaluation.parquet``.
+    :param solver: the physics solver of the ``DevoEvo/`` envs: ``"converged"``
+        (default) or ``"paper"`` (the authors' literal setting), or a spec.
     """
 
     seed: int
@@ -97,6 +100,7 @@ class RunConfig:
     checkpoint_every: int = 50
     condition: str = ""
     adult_reevaluation: int = 0
+    solver: str = DEFAULT_SOLVER
 
     def __post_init__(self):
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
@@ -110,6 +114,16 @@ class RunConfig:
         if not isinstance(self.adult_reevaluation, (int, np.integer)) or self.adult_reevaluation < 0:
             raise ValueError(f"adult_reevaluation must be an integer >= 0, got {self.adult_reevaluation!r}")
         resolve_optimizer(self.optimizer)
+        self.solver = Solver.parse(self.solver).spec
+        if self.solver != DEFAULT_SOLVER and not self.env_id.startswith("DevoEvo/"):
+            raise ValueError(f"solver {self.solver!r} applies to the DevoEvo/ envs, not to {self.env_id!r}")
+
+    @property
+    def env_options(self) -> dict:
+        """The keyword arguments of the run's env: ``env_kwargs`` and, for our envs, the solver."""
+        if not self.env_id.startswith("DevoEvo/"):
+            return dict(self.env_kwargs)
+        return {**self.env_kwargs, "solver": self.solver}
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -117,6 +131,7 @@ class RunConfig:
     @classmethod
     def from_dict(cls, data: dict) -> "RunConfig":
         names = {f.name for f in dataclasses.fields(cls)}
+        data = {"solver": "paper", **data}        # configs from before the solver setting ran the paper's
         return cls(**{k: v for k, v in data.items() if k in names})
 
     def make_optimizer(self, dim: int) -> Optimizer:
@@ -139,7 +154,7 @@ class Evaluator:
 
     def _env(self, n: int):
         if n not in self._envs:
-            vec = gym.make_vec(resolve_env_id(self.config.env_id), num_envs=n, **self.config.env_kwargs)
+            vec = gym.make_vec(resolve_env_id(self.config.env_id), num_envs=n, **self.config.env_options)
             self._envs[n] = MorphologyScheduleVector(vec, self.schedule)
         return self._envs[n]
 
@@ -315,8 +330,10 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
     config_path = run_dir / records.CONFIG
     if config_path.exists():
         stored = records.read_json(config_path, "config")
-        if not isinstance(stored, dict) or "run" not in stored:
+        if not isinstance(stored, dict) or not isinstance(stored.get("run"), dict):
             raise records.RunFolderError(f"{config_path}: not a devoevo run config")
+        # folders from before the solver was a setting were simulated with the paper's
+        stored["run"] = {"solver": "paper", **stored["run"]}
         if stored["run"] != json.loads(json.dumps(config.to_dict())):
             diffs = [f"{k}: {stored['run'].get(k)!r} in the folder vs {v!r} now"
                      for k, v in config.to_dict().items() if stored["run"].get(k) != v]

@@ -191,6 +191,28 @@ def test_refuses_a_folder_of_another_config(tmp_path):
         run_evolution(fast_config(generations=2, schedule="mass:0.125@2"), run)
 
 
+def test_the_solver_is_part_of_a_runs_config(tmp_path):
+    """A folder made with one solver is never resumed with another; folders from before
+    the setting existed were simulated with the paper's and resume as such."""
+    run = run_evolution(fast_config(generations=2), tmp_path / "r")
+    stored = json.loads((run / records.CONFIG).read_text())
+    assert stored["run"]["solver"] == "converged"
+    with pytest.raises(records.RunFolderError, match="different config.*solver: 'converged' in the folder vs 'paper'"):
+        run_evolution(fast_config(generations=2, solver="paper"), run)
+    paper = run_evolution(fast_config(generations=2, solver="paper"), tmp_path / "p")
+    old = json.loads((paper / records.CONFIG).read_text())
+    del old["run"]["solver"]
+    (paper / records.CONFIG).write_text(json.dumps(old))
+    run_evolution(fast_config(generations=2, solver="paper"), paper)          # resumes: the same config
+    with pytest.raises(records.RunFolderError, match="solver: 'paper' in the folder vs 'converged'"):
+        run_evolution(fast_config(generations=2), paper)
+    assert RunConfig.from_dict(old["run"]).solver == "paper"
+    # the two solvers simulate different physics: the same seeds give other fitness
+    a = records.load_records(run).fitness.to_numpy()
+    b = records.load_records(paper).fitness.to_numpy()
+    assert a.shape == b.shape and not np.array_equal(a, b)
+
+
 @pytest.mark.parametrize("damage", ["checkpoint", "records"])
 def test_refuses_corrupt_folders(tmp_path, capsys, damage):
     argv = ["evolve", "--schedule", "adult", "--generations", "4", "--seeds", "1", "--population", "2+3",
@@ -248,6 +270,8 @@ def test_identical_records_across_executors(tmp_path):
     (["--optimizer", "agents.adapters:AskTellAdapter", "--population", "5+15"], "population size N >= 1"),
     (["--optimizer", "no/such.py:X"], "optimiser file 'no/such.py' does not exist"),
     (["--env", "DevoEvo/Nope-v0"], "unknown env 'DevoEvo/Nope-v0'"),
+    (["--solver", "fast"], "unknown solver 'fast'; use one of \\['converged', 'paper'\\]"),
+    (["--solver", "substeps=0"], "substeps must be an integer >= 1"),
 ])
 def test_bad_cli_arguments(tmp_path, args, message):
     base = {"--schedule": "adult", "--generations": "2", "--seeds": "1", "--out": str(tmp_path / "o")}

@@ -110,7 +110,7 @@ def _check_growth(size):
     return float(size)
 
 
-def _gait_world(morphologies, keys, noise_std, growth_start_size, solver):
+def _gait_world(morphologies, keys, noise_std, growth_start_size, solver=None):
     """The World of a gait episode and its growth (None, or start and end sizes)."""
     if growth_start_size is None:
         return make_world(morphologies, keys, noise_std, solver), None

@@ -45,6 +45,8 @@ class Solver:
             value = getattr(self, key)
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:
                 raise ValueError(f"Solver.{key} must be an integer >= {low}, got {value!r}")
+        if not (isinstance(self.max_omega_h, (int, float)) and self.max_omega_h > 0):   # NaN fails too
+            raise ValueError(f"Solver.max_omega_h must be a number > 0 (radians a substep), got {self.max_omega_h!r}")
 
     @property
     def sweeps(self) -> int:
@@ -65,11 +67,11 @@ class Solver:
             return SOLVERS[name]
         except KeyError:
             raise ValueError(f"unknown solver {name!r}; use one of {sorted(SOLVERS)} or "
-                             f"'substeps=N,iterations=N,relax=N'") from None
+                             f"'substeps=N,iterations=N,relax=N,cap=X'") from None
 
     @classmethod
     def parse(cls, spec) -> "Solver":
-        """A ``Solver``, a preset name, or ``"substeps=4,iterations=1,relax=1"``."""
+        """A ``Solver``, a preset name, or ``"substeps=4,iterations=2,relax=0,cap=2"``."""
         if isinstance(spec, Solver):
             return spec
         if spec is None:
@@ -86,11 +88,14 @@ class Solver:
             key, _, value = part.partition("=")
             key = key.strip()
             if key == "cap":
-                values["max_omega_h"] = float(value)
+                try:
+                    values["max_omega_h"] = float(value)
+                except ValueError:
+                    raise ValueError(f"cannot read solver {spec!r}: cap must be a number (radians a substep)") from None
                 continue
             if key not in keys or not value.strip().isdigit():
-                raise ValueError(f"cannot read solver {spec!r}: expected 'substeps=N,iterations=N,relax=N' "
-                                 f"(any of them, non-negative integers)")
+                raise ValueError(f"cannot read solver {spec!r}: expected 'substeps=N,iterations=N,relax=N,cap=X' "
+                                 f"(any of them; N non-negative integers)")
             values[keys[key]] = int(value)
         solver = cls(**values)
         for preset in SOLVERS.values():       # a spelled-out preset gets its name

@@ -1,0 +1,74 @@
+"""The physics validation suite, small enough for CI (the whole of it: python -m benchmarks.physics).
+
+Rest, energy and convergence of the default solver over the morphology range,
+against a reference of the same engine at dt/4 with 20 sweeps; and the paper's
+literal setting, which must show the artefact these checks exist to catch.
+"""
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from devoevo_gym import validation as v
+from devoevo_gym.physics import DEFAULT_SOLVER, Solver
+
+SUPPORTED = [name for name in v.GRID if name not in v.UNSUPPORTED]
+
+
+@pytest.fixture(scope="module")
+def quiet():
+    """Zero-amplitude gaits without motor noise: the default solver and the reference."""
+    morphologies = [v.GRID[name] for name in SUPPORTED]
+    return v.rest(DEFAULT_SOLVER, morphologies), v.rest(v.REFERENCE, morphologies)
+
+
+@pytest.mark.parametrize("name", SUPPORTED)
+def test_rest_without_noise_stays_put_and_never_gains_energy(quiet, name):
+    ours, reference = quiet
+    i = SUPPORTED.index(name)
+    assert abs(ours["distance"][i, 0]) < 0.1
+    # a passive drop: total mechanical energy never above its initial value (1 % slack)
+    assert ours["energy_rise"][i, 0] <= 0.01
+    # the adult's upward tentacles still swing at 60 s (the reference's too): no more than it
+    assert ours["kinetic"][i, 0] < max(1.0, 1.5 * reference["kinetic"][i, 0])
+    # heavy robots sag for real; light ones must not stretch their rigid links
+    assert ours["strain"][i, 0] <= reference["strain"][i, 0] + 0.011
+
+
+def test_paper_setting_creates_energy_in_light_robots():
+    """The artefact the default solver removes (and what a finiteness test would miss)."""
+    paper = v.rest("paper", [v.GRID["mass 1/8"], v.GRID["muscle 0.5"]], seconds=20.0)
+    assert np.isfinite(paper["distance"]).all()
+    assert (paper["energy_rise"] > 1.0).all()               # more than doubles its energy
+    assert (paper["kinetic"] > 1e3).all()
+
+
+def test_rest_with_motor_noise():
+    """The paper's motor noise shakes a resting robot, but does not make it walk or turn."""
+    names = ["adult", "mass 1/8", "stiffness 16", "muscle 0.5", "mass 16", "gravity 16"]
+    r = v.rest(DEFAULT_SOLVER, [v.GRID[n] for n in names], seeds=range(4), noise=True)
+    assert np.abs(r["distance"]).max(axis=1) == pytest.approx(0, abs=5.0)
+    assert np.abs(r["turns"]).max() < 0.05
+
+
+@pytest.mark.parametrize("name", ["adult", "muscle 0.5"])
+def test_random_gaits_match_the_reference(name):
+    """Random gaits give the reference's fitness, gait by gait (not chaotic at these morphologies)."""
+    ours = v.random_gaits(DEFAULT_SOLVER, v.CONVERGENCE[name], 24, seed=3)
+    reference = v.random_gaits(v.REFERENCE, v.CONVERGENCE[name], 24, seed=3)
+    assert stats.spearmanr(ours["fitness"], reference["fitness"])[0] >= 0.8
+    paper = v.random_gaits("paper", v.CONVERGENCE[name], 24, seed=3)
+    if name == "muscle 0.5":      # the literal setting does not rank these gaits like the physics
+        assert stats.spearmanr(paper["fitness"], reference["fitness"])[0] < 0.5
+
+
+def test_solver_specs_round_trip_and_bad_ones_are_refused():
+    assert Solver.parse("paper").spec == "paper"
+    assert Solver.parse(DEFAULT_SOLVER).name == DEFAULT_SOLVER
+    custom = Solver.parse("substeps=3,iterations=2,relax=1,cap=1.5")
+    assert (custom.substeps, custom.iterations, custom.relax_iterations, custom.max_omega_h) == (3, 2, 1, 1.5)
+    assert Solver.parse(custom.spec) == custom
+    assert Solver.parse("substeps=1,iterations=5,relax=0") is Solver.named("paper")
+    for bad in ("fast", "substeps=0", "substeps=two", "sweeps=3", "cap=-1", "cap=nan"):
+        with pytest.raises(ValueError):
+            Solver.parse(bad)
