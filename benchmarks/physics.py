@@ -54,7 +54,8 @@ def rest_table(solver: Solver, reference: dict, noisy_reference: dict) -> tuple[
         checks = {
             "distance": abs(quiet["distance"][i, 0]) < 0.1,
             # the adult's upward tentacles swing for minutes: compare with the reference's swing
-            "kinetic": quiet["kinetic"][i, 0] < max(1.0, 1.1 * reference["kinetic"][i, 0]),
+            # (itself not converged: 182 J at dt/4, 240 J at dt/8 for the adult)
+            "kinetic": quiet["kinetic"][i, 0] < max(1.0, 1.5 * reference["kinetic"][i, 0]),
             "energy": quiet["energy_rise"][i, 0] <= 0.01,
             "strain": quiet["strain"][i, 0] <= reference["strain"][i, 0] + 0.01,
             # the noise moves light and stiff robots for real: 5 m and 0.05 turns, or twice the reference's

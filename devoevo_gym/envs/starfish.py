@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from functools import lru_cache
 
 import numpy as np
@@ -39,11 +40,24 @@ def make_world(morphologies, noise_keys, noise_std: float = sf.MOTOR_NOISE_STD, 
         :class:`~devoevo_gym.physics.Solver`.
     """
     morphologies = [Morphology.coerce(m) for m in morphologies]
+    for m in set(morphologies):
+        _warn_outside_validated_range(m)
     return World([_body(m) for m in morphologies],
                  gravity=[sf.GRAVITY * m.gravity for m in morphologies],
                  noise_std=noise_std, noise_keys=np.asarray(noise_keys, dtype=np.uint64),
                  dt=sf.DT, solver=solver, restitution=sf.RESTITUTION, bounce_speed=sf.BOUNCE_SPEED,
                  sliding_speed=sf.SLIDING_SPEED, actuation_step=sf.SETTLE_STEPS)
+
+
+def _warn_outside_validated_range(morphology: Morphology) -> None:
+    for name, (low, high) in sf.VALIDATED_RANGE.items():
+        value = getattr(morphology, name)
+        if not low <= value <= high:
+            # one message per coefficient and side, so a developmental run warns once
+            side = f"below {low:g}" if value < low else f"above {high:g}"
+            warnings.warn(f"starfish {name} {side} lies outside the range the physics is validated for "
+                          f"({low:g}..{high:g}; python -m benchmarks.physics): results may be numerical artefacts",
+                          stacklevel=3)
 
 
 def episode_steps(episode_time: float) -> int:

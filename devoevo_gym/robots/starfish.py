@@ -57,6 +57,11 @@ EPISODE_STEPS = round(EPISODE_TIME / DT)               # 12000
 DROP_GAP = 0.1             # the lowest particle starts this far above the floor (m)
 ROLL_REVOLUTIONS = 2.0
 
+# Each coefficient's range over which the default solver is validated
+# (python -m benchmarks.physics); outside it, the envs warn.
+VALIDATED_RANGE = {"size": (0.25, 2.0), "stiffness": (1 / 16, 16.0), "mass": (1 / 16, 16.0),
+                   "gravity": (1 / 16, 16.0)}
+
 N_GROUPS = 2 * N_TENTACLES
 N_GENES = 2 * N_GROUPS
 N_NODES = 6 + N_TENTACLES * (2 * N_SECTIONS + 1)
