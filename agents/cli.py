@@ -91,12 +91,11 @@ def cmd_replay(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    try:
-        from benchmarks import engine
-    except ImportError:
-        raise ValueError("the benchmarks live in the source tree: run this from a checkout of the repository") from None
+    from benchmarks import engine, physics
 
-    engine.main(["--no-peers"] if args.no_peers else [])
+    if args.physics:
+        return physics.main([] if args.out is None else ["--out", args.out])
+    engine.main(["--no-peers"] * args.no_peers + ["--quick"] * args.quick)
     return 0
 
 
@@ -195,8 +194,12 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--seed", type=int, default=0, help="motor-noise seed of the replay")
     replay.set_defaults(func=cmd_replay)
 
-    bench = sub.add_parser("bench", help="engine speed against pymunk and Box2D (python -m benchmarks.engine)")
+    bench = sub.add_parser("bench", help="engine speed against pymunk and Box2D (python -m benchmarks.engine), "
+                                         "or --physics: the physics validation (python -m benchmarks.physics)")
     bench.add_argument("--no-peers", action="store_true")
+    bench.add_argument("--quick", action="store_true", help="a smoke test of the speed benchmark, not a measurement")
+    bench.add_argument("--physics", action="store_true", help="the physics validation tables instead of speed")
+    bench.add_argument("--out", help="--physics: also write validation.md and the energy figure here")
     bench.set_defaults(func=cmd_bench)
 
     rl = sub.add_parser("rl", help="reinforcement learning with Stable-Baselines3")

@@ -1,18 +1,21 @@
-"""Engine speed: our batched kernel vs pymunk and Box2D, measured in one run.
+"""Engine speed: our batched kernel, both solvers, vs pymunk and Box2D, measured in one run.
 
-    python -m benchmarks.engine            # everything (about a minute)
+    python -m benchmarks.engine            # everything (a few minutes)
     python -m benchmarks.engine --no-peers # our engine only
+    devoevo bench [--no-peers]             # the same, from an installed package
 
-Prints CPU ms per full 60 s starfish evaluation (12 000 steps) at batch sizes
-1, 20 and 64, evaluations per second per core, spring updates per second, a
-10.5 s voxel-robot evaluation at batch 30, the
-start-up time of a fresh process (numba's on-disk cache), and each peer at its
-converged setting and at one substep, as ratios against our batch-20 figure.
+Prints CPU ms per full 60 s starfish evaluation (12 000 control steps of 5 ms)
+for the default solver at batch sizes 1, 20, 64 and 256 and for the paper's
+literal setting at batch 20, spring updates per second, a 10.5 s voxel-robot
+evaluation at batch 30 (both solvers), the start-up time of a fresh process
+(numba's on-disk cache), and each peer at its converged setting and at one
+substep: all as ratios to the default solver at batch 20, medians of repeats.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import subprocess
 import sys
 import time
@@ -21,43 +24,44 @@ import numpy as np
 
 from devoevo_gym.envs.starfish import make_world, run_gaits
 from devoevo_gym.morphology import Morphology
+from devoevo_gym.physics import DEFAULT_SOLVER, Solver
 from devoevo_gym.robots import starfish as sf
 
 AUTHORS_ENGINE_S = 0.39   # the authors' C++ engine, one episode, measured on this machine class
 
 
-def ours(batch: int, repeats: int = 1, seed: int = 0) -> dict:
-    """CPU seconds per evaluation of our engine at a batch size."""
+def _median_cpu(run, repeats: int) -> float:
+    run()                                                   # warm-up (compilation, caches)
+    times = []
+    for _ in range(repeats):
+        start = time.process_time()
+        run()
+        times.append(time.process_time() - start)
+    return statistics.median(times)
+
+
+def ours(batch: int, repeats: int = 3, seed: int = 0, solver=DEFAULT_SOLVER) -> dict:
+    """CPU seconds per evaluation of our engine at a batch size (median of ``repeats``)."""
+    solver = Solver.parse(solver)
     rng = np.random.default_rng(seed)
     genotypes = rng.random((batch, sf.N_GENES))
-    run_gaits(make_world([Morphology()] * batch, rng.integers(0, 2**63, batch)), genotypes)  # warm-up
-    best = float("inf")
-    for _ in range(repeats):
-        world = make_world([Morphology()] * batch, rng.integers(0, 2**63, batch))
-        start = time.process_time()
-        run_gaits(world, genotypes)
-        best = min(best, time.process_time() - start)
-    per_eval = best / batch
-    updates = len(sf.SPRINGS) * world.iterations * sf.EPISODE_STEPS * batch / best
+    keys = rng.integers(0, 2**63, batch)
+    seconds = _median_cpu(lambda: run_gaits(make_world([Morphology()] * batch, keys, solver=solver), genotypes),
+                          repeats)
+    per_eval = seconds / batch
+    updates = len(sf.SPRINGS) * solver.sweeps * sf.EPISODE_STEPS / per_eval
     return {"s_per_eval": per_eval, "evals_per_s": 1 / per_eval, "spring_updates_per_s": updates}
 
 
-def voxel(batch: int = 30, repeats: int = 1, seed: int = 0) -> dict:
-    """CPU seconds per 10.5 s voxel-robot evaluation (5 250 steps of 2 ms, 48 voxels)."""
+def voxel(batch: int = 30, repeats: int = 3, seed: int = 0, solver=DEFAULT_SOLVER) -> dict:
+    """CPU seconds per 10.5 s voxel-robot evaluation (5 250 steps of 2 ms, 48 voxels), median of repeats."""
     from devoevo_gym.envs.voxel import EPISODE_STEPS, make_world as voxel_world, run_voxel_gaits
     from devoevo_gym.robots import voxel as vx
 
     genes = vx.decode(np.random.default_rng(seed).random((batch, vx.n_genes("evo"))))
-    run_voxel_gaits(voxel_world([Morphology()] * batch, genes["size_start"]), genes)          # warm-up
-    best = float("inf")
-    for _ in range(repeats):
-        world = voxel_world([Morphology()] * batch, genes["size_start"])
-        start = time.process_time()
-        run_voxel_gaits(world, genes)
-        best = min(best, time.process_time() - start)
-    n_voxels = world.pos.shape[1]
-    return {"s_per_eval": best / batch, "voxel_steps_per_s": EPISODE_STEPS * n_voxels * batch / best,
-            "springs": len(world.spring_a), "steps": EPISODE_STEPS}
+    seconds = _median_cpu(lambda: run_voxel_gaits(voxel_world([Morphology()] * batch, genes["size_start"], solver),
+                                                  genes), repeats)
+    return {"s_per_eval": seconds / batch, "voxel_steps_per_s": EPISODE_STEPS * int(np.prod(vx.LATTICE)) * batch / seconds}
 
 
 def startup_seconds() -> float:
@@ -75,22 +79,31 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-peers", action="store_true", help="skip pymunk and Box2D")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--quick", action="store_true", help="batches 1 and 20, one repeat, no voxel or start-up "
+                                                             "(a smoke test, not a measurement)")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.repeats, args.no_peers = 1, True
+    batches = (1, 20) if args.quick else (1, 20, 64, 256)
 
-    print("devoevo-gym engine benchmark: one 60 s starfish evaluation = 12 000 steps, 5 iterations")
-    print(f"{'engine':38s} {'ms CPU/eval':>12s} {'evals/s/core':>13s} {'spring upd/s':>13s} {'vs ours@20':>11s}")
-    results = {b: ours(b, args.repeats) for b in (1, 20, 64)}
-    reference = results[20]["s_per_eval"]
-    for b, r in results.items():
-        print(f"{'devoevo-gym, batch ' + str(b):38s} {r['s_per_eval'] * 1e3:12.2f} {r['evals_per_s']:13.1f} "
-              f"{r['spring_updates_per_s']:13.3g} {r['s_per_eval'] / reference:10.2f}x")
-    print(f"{'authors C++ engine (reported)':38s} {AUTHORS_ENGINE_S * 1e3:12.0f} {1 / AUTHORS_ENGINE_S:13.1f} "
-          f"{'':13s} {AUTHORS_ENGINE_S / reference:10.1f}x")
-
-    v = voxel(30, 1)
-    print(f"{'voxel robot 4x4x3, batch 30':38s} {v['s_per_eval'] * 1e3:12.2f} {1 / v['s_per_eval']:13.1f} "
-          f"{'':13s} {v['s_per_eval'] / reference:10.2f}x   {v['voxel_steps_per_s']:.3g} voxel-steps/s "
-          f"({v['springs']} springs, {v['steps']} steps vs the starfish's {len(sf.SPRINGS)} and {sf.EPISODE_STEPS})")
+    default = Solver.named(DEFAULT_SOLVER)
+    print(f"devoevo-gym engine benchmark: one 60 s starfish evaluation = 12 000 control steps of 5 ms; "
+          f"solver {DEFAULT_SOLVER!r} = {default.settings} ({default.sweeps} sweeps a step), "
+          f"'paper' = {Solver.named('paper').settings} (6); CPU medians of {args.repeats}")
+    print(f"{'engine':44s} {'ms CPU/eval':>12s} {'evals/s/core':>13s} {'spring upd/s':>13s} {'vs default@20':>14s}")
+    rows = [(f"devoevo-gym, {DEFAULT_SOLVER}, batch {b}", ours(b, args.repeats)) for b in batches]
+    rows.insert(2, ("devoevo-gym, paper, batch 20", ours(20, args.repeats, solver="paper")))
+    reference = rows[1][1]["s_per_eval"]
+    for label, r in rows:
+        print(f"{label:44s} {r['s_per_eval'] * 1e3:12.2f} {r['evals_per_s']:13.1f} "
+              f"{r['spring_updates_per_s']:13.3g} {r['s_per_eval'] / reference:13.2f}x")
+    print(f"{'authors C++ engine (reported)':44s} {AUTHORS_ENGINE_S * 1e3:12.0f} {1 / AUTHORS_ENGINE_S:13.1f} "
+          f"{'':13s} {AUTHORS_ENGINE_S / reference:13.1f}x")
+    for solver in () if args.quick else (DEFAULT_SOLVER, "paper"):
+        v = voxel(30, args.repeats, solver=solver)
+        print(f"{'voxel robot 4x4x3, ' + solver + ', batch 30':44s} {v['s_per_eval'] * 1e3:12.2f} "
+              f"{1 / v['s_per_eval']:13.1f} {'':13s} {v['s_per_eval'] / reference:13.2f}x   "
+              f"{v['voxel_steps_per_s']:.3g} voxel-steps/s")
 
     if not args.no_peers:
         from benchmarks import peers
@@ -108,10 +121,11 @@ def main(argv=None):
                 continue
             state = (f"rigid strain {r['max_rigid_strain']:.1%}" if r["finite"] else "blew up (NaN)")
             label = f"{name}, {substeps} substep{'s' if substeps > 1 else ''}" + (f" ({note})" if note else "")
-            print(f"{label:38s} {elapsed * 1e3:12.0f} {1 / elapsed:13.2f} {'':13s} "
-                  f"{elapsed / reference:10.0f}x   {state}")
+            print(f"{label:44s} {elapsed * 1e3:12.0f} {1 / elapsed:13.2f} {'':13s} "
+                  f"{elapsed / reference:13.0f}x   {state}")
 
-    print(f"fresh process, import + first evaluation (numba cache warm): {startup_seconds():.1f} s")
+    if not args.quick:
+        print(f"fresh process, import + first evaluation (numba cache warm): {startup_seconds():.1f} s")
 
 
 if __name__ == "__main__":

@@ -101,3 +101,10 @@ def test_what_cannot_work_is_refused_in_one_line(user_dir, args, message):
                   expect=2).stderr.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("devoevo: error: ") and message in err[0], err
     assert not (user_dir / "runs" / "refused").exists()
+
+
+def test_bench_runs_from_an_installed_package(user_dir):
+    out = devoevo(user_dir, "bench", "--quick").stdout
+    assert "paper, batch 20" in out and "converged, batch 20" in out
+    assert "1.00x" in out                              # the default at batch 20 is the baseline
+

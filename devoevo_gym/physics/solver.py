@@ -54,12 +54,15 @@ class Solver:
         return self.substeps * (1 + self.iterations + self.relax_iterations)
 
     @property
-    def spec(self) -> str:
-        """The preset's name, or ``"substeps=..,iterations=..,relax=.."``; :meth:`parse` reads both."""
-        if self.name is not None:
-            return self.name
+    def settings(self) -> str:
+        """``"substeps=..,iterations=..,relax=..[,cap=..]"``, spelled out even for a preset."""
         spec = f"substeps={self.substeps},iterations={self.iterations},relax={self.relax_iterations}"
         return spec if math.isinf(self.max_omega_h) else f"{spec},cap={self.max_omega_h:g}"
+
+    @property
+    def spec(self) -> str:
+        """The preset's name, or its :attr:`settings`; :meth:`parse` reads both."""
+        return self.name if self.name is not None else self.settings
 
     @classmethod
     def named(cls, name: str) -> "Solver":
