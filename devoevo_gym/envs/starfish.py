@@ -197,7 +197,7 @@ class StarfishGaitEnv(RobotEnv):
     | episode_time  | 60.0         | episode length in s (settling included)   |
     | growth_start_size | None     | evo-devo: grow within the episode from this size (10 s) to the morphology's (40 s) |
     | render_mode   | None         | "rgb_array" or "human"                    |
-    | solver        | "converged"  | "paper": the authors' literal 5 ms step of 5 sweeps, which creates energy in light and stiff robots (see :mod:`devoevo_gym.physics.solver`) |
+    | solver        | "converged"  | the physics solver; "paper": the authors' literal 5 ms step of 5 sweeps, which creates energy in light and stiff robots (:mod:`devoevo_gym.physics.solver`) |
 
     ``set_morphology(m)`` changes the morphology from the next ``reset``.
 
@@ -405,9 +405,10 @@ class StarfishEnv(_StarfishClosedLoop, ClosedLoopEnv):
     | kwarg       | default | meaning                                 |
     |-------------|---------|-----------------------------------------|
     | morphology  | adult   | the starting morphology                 |
-    | frame_skip  | 10      | physics steps per env step              |
+    | frame_skip  | 10      | control steps (5 ms) per env step       |
     | motor_noise | True    | False switches the motor noise off      |
     | render_mode | None    | "rgb_array" or "human"                  |
+    | solver      | "converged" | or "paper", as for StarfishGait-v0  |
 
     ## Vectorized environment
     :class:`StarfishVectorEnv` (``gym.make_vec``): all sub-envs in one kernel
