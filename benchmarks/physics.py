@@ -89,6 +89,29 @@ def convergence_table(solver: Solver, refs: dict, finer: dict, gaits: int) -> tu
     return rows, ok
 
 
+def voxel_convergence_table(solver: Solver, gaits: int, cache) -> tuple[list[str], bool]:
+    """The convergence check of the voxel robot, both encodings, against its own references."""
+    rows, ok = [], True
+    for encoding in ("evo", "evo-devo"):
+        for name, morphology in v.VOXEL_CONVERGENCE.items():
+            def run(s, m=morphology, e=encoding):
+                return v.random_voxel_gaits(s, m, e, gaits)
+
+            ref = _cached(cache, f"voxel:{v.REFERENCE.spec}:{encoding}:{name}:{gaits}", lambda: run(v.REFERENCE))
+            fine = _cached(cache, f"voxel:{v.FINER_REFERENCE.spec}:{encoding}:{name}:{gaits}",
+                           lambda: run(v.FINER_REFERENCE))
+            result = run(solver)
+            agreement = v.compare(fine["fitness"], ref["fitness"], fine["rolled"], ref["rolled"])["spearman"]
+            row = v.compare(result["fitness"], ref["fitness"], result["rolled"], ref["rolled"])
+            passed = v.convergence_passes(row, agreement)
+            ok &= passed
+            rows.append(f"| {encoding}, {name} | {row['median']:.2f} ({row['median_reference']:.2f}) | "
+                        f"{row['p90']:.2f} ({row['p90_reference']:.2f}) | {row['ks_p']:.2f} | "
+                        f"{100 * row['rolling']:.0f} % ({100 * row['rolling_reference']:.0f} %) | "
+                        f"{row['spearman']:.2f} ({agreement:.2f}) | {'pass' if passed else 'FAIL'} |")
+    return rows, ok
+
+
 def energy_figure(solvers, out: Path, seconds: float = 20.0):
     """Total mechanical energy of a passive drop at mass 1/8 over time, one line per solver."""
     import matplotlib
@@ -120,6 +143,8 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, help="write validation.md and the energy figure here")
     parser.add_argument("--cache", type=Path, default=Path(".physics-cache"), help="reference results cache")
     parser.add_argument("--skip-convergence", action="store_true")
+    parser.add_argument("--voxel-gaits", type=int, default=0, help="also the voxel robot's convergence, "
+                                                                   "with this many random gaits per morphology")
     args = parser.parse_args(argv)
     solvers = [Solver.parse(s) for s in (args.solver or [DEFAULT_SOLVER, "paper"])]
 
@@ -150,6 +175,15 @@ def main(argv=None) -> int:
             rows, ok = convergence_table(solver, refs, finer, args.gaits)
             lines += [f"### `{solver.spec}`: convergence, {args.gaits} random gaits with motor noise", "",
                       "| morphology | median fitness (m) (ref.) | 90th percentile (m) (ref.) | KS p | rolling (ref.) | "
+                      "Spearman (references' own) | |", "|---|---|---|---|---|---|---|", *rows, ""]
+            all_ok[solver.spec] &= ok
+            print("\n".join(lines[-len(rows) - 5:]), flush=True)
+    if args.voxel_gaits:
+        for solver in solvers:
+            rows, ok = voxel_convergence_table(solver, args.voxel_gaits, args.cache)
+            lines += [f"### `{solver.spec}`: voxel robot, convergence, {args.voxel_gaits} random gaits "
+                      f"(distances in body lengths)", "",
+                      "| encoding, morphology | median (ref.) | 90th percentile (ref.) | KS p | rolling (ref.) | "
                       "Spearman (references' own) | |", "|---|---|---|---|---|---|---|", *rows, ""]
             all_ok[solver.spec] &= ok
             print("\n".join(lines[-len(rows) - 5:]), flush=True)

@@ -107,6 +107,19 @@ def random_gaits(solver, morphology, n: int, seed: int = 0) -> dict:
     return run_gaits(make_world([morphology] * n, keys, solver=solver), genotypes)
 
 
+#: voxel morphologies of the convergence check (Kriegman's adult and the devo-evo starts)
+VOXEL_CONVERGENCE = {"adult": Morphology(), "mass 0.25": Morphology(mass=0.25), "mass 0.1": Morphology(mass=0.1)}
+
+
+def random_voxel_gaits(solver, morphology, encoding: str, n: int, seed: int = 0) -> dict:
+    """Distance (body lengths), revolutions and rolling of ``n`` random voxel genotypes."""
+    from devoevo_gym.envs.voxel import make_world as voxel_world, run_voxel_gaits
+    from devoevo_gym.robots import voxel as vx
+
+    genes = vx.decode(np.random.default_rng(seed).random((n, vx.n_genes(encoding))), encoding)
+    return run_voxel_gaits(voxel_world([morphology] * n, genes["size_start"], solver), genes)
+
+
 def compare(fitness, reference, rolled, reference_rolled) -> dict:
     """Distribution agreement of two sets of per-gait fitness (same gaits, same order)."""
     from scipy import stats

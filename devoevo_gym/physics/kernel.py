@@ -119,7 +119,8 @@ def _noalias_option():
 
 
 # error_model="numpy": no zero-division checks, which would block vectorisation.
-_JIT = dict(cache=True, error_model="numpy", **_noalias_option())
+# nogil: World.run may simulate tiles of lanes in several threads at once.
+_JIT = dict(cache=True, error_model="numpy", nogil=True, **_noalias_option())
 
 # splitmix64 constants (Steele, Lea & Flood 2014).
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)

@@ -8,6 +8,7 @@ and advances them together.  Nothing here knows about starfish or voxels.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -91,6 +92,21 @@ class Body:
                 and self.n_channels == other.n_channels)
 
 
+# Lanes simulated together through a whole run: few enough that a tile's
+# springs, particles and scratch arrays stay in the L1 cache.
+TILE = 8
+# the System fields with a batch axis (last), which a tile slices
+_SYSTEM_LANES = ("inv_mass", "mass", "radius", "mu", "drag", "gravity", "gamma", "soft_mass", "bias_coef",
+                 "link_mass", "act_rest0", "act_gain")
+
+
+def _lanes(array, lo, hi):
+    """Lanes lo..hi of an array (or tuple of arrays) with the batch as last axis, contiguous."""
+    if isinstance(array, tuple):
+        return tuple(np.ascontiguousarray(a[..., lo:hi]) for a in array)
+    return np.ascontiguousarray(array[..., lo:hi])
+
+
 class World:
     """A batch of bodies of one topology, simulated together.
 
@@ -132,6 +148,7 @@ class World:
         self.dt = float(dt)
         self.omega = float(omega)
         self.actuation_step = int(actuation_step)
+        self.threads = 1      # threads over tiles of lanes (see run)
         self.step = 0
         h = self.dt / self.solver.substeps
 
@@ -273,11 +290,36 @@ class World:
             a[:, n:] = a[:, :1]
 
     def run(self, n_steps: int):
-        """Advance all lanes by ``n_steps`` control steps."""
+        """Advance all lanes by ``n_steps`` control steps.
+
+        The lanes are simulated in tiles of :data:`TILE` (their whole state
+        then fits in the L1 cache through every sweep), in ``self.threads``
+        threads.  Lanes never interact, so the result is the same, bit for
+        bit, whatever the tiling or the number of threads.
+        """
         n_steps = int(n_steps)
         if n_steps <= 0:
             return
-        simulate(self.system, self.gait, self.state, self.step, n_steps)
+        tiles = [(lo, min(lo + TILE, self.width)) for lo in range(0, self.width, TILE)]
+        if len(tiles) == 1:
+            simulate(self.system, self.gait, self.state, self.step, n_steps)
+        else:
+            def run_tile(bounds):
+                lo, hi = bounds
+                system = self.system._replace(**{f: _lanes(getattr(self.system, f), lo, hi) for f in _SYSTEM_LANES})
+                gait = Gait(*(_lanes(x, lo, hi) for x in self.gait))
+                state = State(*(_lanes(x, lo, hi) for x in self.state))
+                simulate(system, gait, state, self.step, n_steps)
+                for whole, tile in zip(self.state, state):
+                    for w, t in zip(whole, tile) if isinstance(whole, tuple) else [(whole, tile)]:
+                        w[..., lo:hi] = t
+
+            if self.threads > 1:
+                with ThreadPoolExecutor(self.threads) as pool:
+                    list(pool.map(run_tile, tiles))
+            else:
+                for bounds in tiles:
+                    run_tile(bounds)
         self.step += n_steps
 
     @property
