@@ -219,3 +219,22 @@ def test_3d_restitution_with_radius():
     assert impact == pytest.approx(-np.sqrt(2 * 100 * 2.75), rel=0.03)
     assert max(vz[int(np.argmin(vz)):]) / -impact == pytest.approx(0.2, abs=0.02)
     assert world.pos[2, 0, 0] >= 0.25 - 1e-9
+
+
+def test_tiles_and_threads_do_not_change_results(rng, monkeypatch):
+    """World.run simulates tiles of lanes, in threads if asked: the same bits as one pass."""
+    import devoevo_gym.physics.world as world_module
+
+    genotypes = rng.random((20, sf.N_GENES))
+    keys = rng.integers(0, 2**63, 20)
+    morphologies = [Morphology(mass=0.125)] * 10 + [Morphology(stiffness=4)] * 10
+
+    def fitness(threads, tile):
+        monkeypatch.setattr(world_module, "TILE", tile)
+        world = make_world(morphologies, keys)
+        world.threads = threads
+        return run_gaits(world, genotypes, steps=3000)["fitness"]
+
+    one_pass = fitness(1, 1000)
+    assert np.array_equal(fitness(1, 8), one_pass)
+    assert np.array_equal(fitness(2, 4), one_pass)
