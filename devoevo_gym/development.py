@@ -1,19 +1,29 @@
 """Developmental schedules: generation -> morphology coefficients.
 
 A schedule maps a generation (1, 2, ...) to a :class:`Morphology`.  The
-paper's schedules move a coefficient linearly from its start value at
-generation 1 to the adult value 1.0 at the end of development, then keep it
-adult::
+paper's schedules move a size parameter s linearly from its start at
+generation 1 to 1.0 at the end of development, then keep it adult.  The
+muscle model develops every characteristic along it (size s, stiffness s**2,
+mass s**3); a characteristic that develops alone follows the same path, the
+others staying adult: size s, stiffness s**2, mass s**3, gravity s**3 (the
+paper's Figure 4: "the development that happened in Figure 3.C when size,
+muscle stiffness and mass develop on their own"; its gravity supplement:
+"Gravity develops cubically, in the same fashion as mass").  Its start is
+given in the characteristic's own units: mass 0.125 is s = 0.5, stiffness
+0.49 is s = 0.7::
 
-    Linear("size", start=0.5, length=2000)     # size 0.5 -> 1 over 2000 generations
     MuscleModel(start_size=0.5, length=2000)   # size s, stiffness s**2, mass s**3
+    MusclePath("mass", 0.125, 2000)            # mass s**3 alone, s = 0.5 -> 1 (0.42 halfway)
+    Linear("mass", 0.125, 2000)                # mass itself linear, 0.125 -> 1 (0.56 halfway)
     Adult()                                    # the control: adult throughout
-    Compose(Linear("size", 0.5, 2000), Linear("mass", 0.125, 1000))
+    Compose(MusclePath("size", 0.5, 2000), MusclePath("mass", 0.125, 1000))
 
 Compact strings (command line, configs) parse with :func:`parse_schedule`:
 ``adult``, ``muscle:0.5``, ``size:0.5``, ``stiffness:4``, ``mass:0.125``,
-``gravity:0.125``, each optionally with ``@LENGTH`` (default 2000), joined
-with ``+`` to compose: ``size:0.5@2000+mass:0.125@1000``.
+``gravity:0.125`` (the paper's paths, :class:`MusclePath`), and
+``linear-size:0.5`` ... ``linear-gravity:0.125`` (:class:`Linear`), each
+optionally with ``@LENGTH`` (default 2000), joined with ``+`` to compose:
+``size:0.5@2000+mass:0.125@1000``.  Size follows the same path either way.
 """
 
 from __future__ import annotations
@@ -28,6 +38,11 @@ import numpy as np
 from devoevo_gym.morphology import Morphology
 
 CHARACTERISTICS = ("size", "stiffness", "mass", "gravity")
+#: The power of the size parameter s each characteristic follows in the muscle
+#: model, alone or together (gravity: the paper's supplement, "in the same
+#: fashion as mass").
+EXPONENTS = {"size": 1, "stiffness": 2, "mass": 3, "gravity": 3}
+LINEAR_PREFIX = "linear-"
 DEFAULT_LENGTH = 2000
 
 
@@ -108,9 +123,59 @@ class Adult(Schedule):
         return "Adult()"
 
 
+def _check_characteristic(characteristic):
+    if characteristic not in CHARACTERISTICS:
+        raise ValueError(f"unknown characteristic {characteristic!r}; expected one of {CHARACTERISTICS}")
+
+
+@dataclass(frozen=True, eq=False)
+class MusclePath(Schedule):
+    """One characteristic alone along the muscle model's path (the paper's schedules).
+
+    The size parameter s goes linearly from ``start ** (1 / k)`` (generation 1)
+    to 1 (generation ``length``) and the characteristic is ``s ** k``, with k
+    = 1 for size, 2 for stiffness, 3 for mass and gravity; the others stay
+    adult.  ``MusclePath("mass", 0.125)`` is the mass of ``MuscleModel(0.5)``.
+
+    :param characteristic: "size", "stiffness", "mass" or "gravity".
+    :param start: the characteristic's value at generation 1 (not s).
+    """
+
+    characteristic: str
+    start: float
+    length: int = DEFAULT_LENGTH
+
+    def __post_init__(self):
+        _check_characteristic(self.characteristic)
+        _check_start(self.characteristic, self.start)
+        _check_length(self.length)
+
+    @property
+    def exponent(self) -> int:
+        return EXPONENTS[self.characteristic]
+
+    @property
+    def start_size(self) -> float:
+        """The size parameter s at generation 1."""
+        return float(self.start) ** (1.0 / self.exponent)
+
+    def coefficients(self, generation):
+        s0 = self.start_size
+        s = s0 + (1.0 - s0) * _progress(generation, self.length)
+        return {self.characteristic: float(self.start) if s == s0 else s ** self.exponent}
+
+    @property
+    def spec(self):
+        return f"{self.characteristic}:{_fmt(self.start)}@{self.length}"
+
+
 @dataclass(frozen=True, eq=False)
 class Linear(Schedule):
-    """One characteristic from ``start`` (generation 1) to 1.0 (generation ``length``).
+    """One characteristic itself linear from ``start`` (generation 1) to 1.0 (generation ``length``).
+
+    Not the paper's path for stiffness, mass and gravity (see
+    :class:`MusclePath`); for size the two are the same.  String form
+    ``linear-mass:0.125@2000``.
 
     :param characteristic: "size", "stiffness", "mass" or "gravity".
     """
@@ -120,8 +185,7 @@ class Linear(Schedule):
     length: int = DEFAULT_LENGTH
 
     def __post_init__(self):
-        if self.characteristic not in CHARACTERISTICS:
-            raise ValueError(f"unknown characteristic {self.characteristic!r}; expected one of {CHARACTERISTICS}")
+        _check_characteristic(self.characteristic)
         _check_start(self.characteristic, self.start)
         _check_length(self.length)
 
@@ -131,7 +195,7 @@ class Linear(Schedule):
 
     @property
     def spec(self):
-        return f"{self.characteristic}:{_fmt(self.start)}@{self.length}"
+        return f"{LINEAR_PREFIX}{self.characteristic}:{_fmt(self.start)}@{self.length}"
 
 
 @dataclass(frozen=True, eq=False)
@@ -189,7 +253,7 @@ def _fmt(x: float) -> str:
     return text[:-2] if text.endswith(".0") else text
 
 
-_TERM = re.compile(r"^(?P<name>[a-z]+)(?::(?P<start>[^@]+))?(?:@(?P<length>.+))?$")
+_TERM = re.compile(r"^(?P<name>[a-z][a-z-]*)(?::(?P<start>[^@]+))?(?:@(?P<length>.+))?$")
 
 
 def parse_schedule(text) -> Schedule:
@@ -208,7 +272,9 @@ def parse_schedule(text) -> Schedule:
 
 
 def _parse_term(term: str, text: str) -> Schedule:
-    known = "adult, muscle:S, size:S, stiffness:S, mass:S, gravity:S (each optionally @LENGTH)"
+    known = ("adult, muscle:S, size:S, stiffness:S, mass:S, gravity:S (the paper's paths: stiffness s^2, "
+             "mass and gravity s^3, s linear), or linear-size:S, linear-stiffness:S, linear-mass:S, "
+             "linear-gravity:S (the coefficient itself linear); each optionally @LENGTH")
     m = _TERM.match(term.lower())
     if not term or m is None:
         raise ValueError(f"cannot parse schedule term {term!r} in {text!r}; expected one of {known}")
@@ -217,8 +283,10 @@ def _parse_term(term: str, text: str) -> Schedule:
         if start is not None or length is not None:
             raise ValueError(f"'adult' takes no start value or length, got {term!r}")
         return Adult()
-    if name != "muscle" and name not in CHARACTERISTICS:
-        raise ValueError(f"unknown characteristic {name!r} in schedule {text!r}; expected one of {known}")
+    linear = name.startswith(LINEAR_PREFIX)
+    characteristic = name[len(LINEAR_PREFIX):] if linear else name
+    if (linear or characteristic != "muscle") and characteristic not in CHARACTERISTICS:
+        raise ValueError(f"unknown characteristic {characteristic!r} in schedule {text!r}; expected one of {known}")
     if start is None:
         raise ValueError(f"schedule term {term!r} needs a start value, e.g. '{name}:0.5'")
     try:
@@ -231,4 +299,4 @@ def _parse_term(term: str, text: str) -> Schedule:
         raise ValueError(f"development length {length!r} in {text!r} is not an integer") from None
     if name == "muscle":
         return MuscleModel(start_value, length_value)
-    return Linear(name, start_value, length_value)
+    return (Linear if linear else MusclePath)(characteristic, start_value, length_value)

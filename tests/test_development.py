@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 import devoevo_gym  # noqa: F401
 from devoevo_gym import Morphology
-from devoevo_gym.development import Adult, Compose, Linear, MuscleModel, parse_schedule
+from devoevo_gym.development import Adult, Compose, Linear, MuscleModel, MusclePath, parse_schedule
 from devoevo_gym.wrappers import MorphologySchedule, MorphologyScheduleVector
 
 starts = st.floats(0.1, 8.0, allow_nan=False)
@@ -28,6 +28,44 @@ def test_linear_properties(name, start, length):
     assert (steps >= 0).all() if start <= 1 else (steps <= 0).all()
     others = set(["size", "stiffness", "mass", "gravity"]) - {name}
     assert all(getattr(s(7), o) == 1.0 for o in others)
+    assert s.spec.startswith(f"linear-{name}:") and s.spec.endswith(f"@{length}")
+    assert parse_schedule(s.spec) == s and isinstance(parse_schedule(s.spec), Linear)
+
+
+@settings(max_examples=60, deadline=None)
+@given(characteristics, starts, lengths, st.integers(1, 6000))
+def test_a_characteristic_alone_follows_the_muscle_model_path(name, start, length, generation):
+    """Alone, size goes as s, stiffness s**2, mass and gravity s**3, s linear in generations
+    (the paper's Fig. 4 and gravity supplement)."""
+    power = {"size": 1, "stiffness": 2, "mass": 3, "gravity": 3}[name]
+    s0 = start ** (1 / power)
+    s = s0 + (1 - s0) * min(1.0, (generation - 1) / (length - 1))
+    schedule = MusclePath(name, start, length)
+    assert getattr(schedule(generation), name) == pytest.approx(s ** power, rel=1e-12)
+    assert getattr(schedule(1), name) == start and getattr(schedule(length), name) == 1.0
+    assert all(getattr(schedule(generation), o) == 1.0 for o in {"size", "stiffness", "mass", "gravity"} - {name})
+    assert parse_schedule(f"{name}:{start!r}@{length}") == schedule
+
+
+def test_mass_alone_is_the_muscle_models_mass():
+    """mass:0.125@2000 is the mass of muscle:0.5@2000: s**3, s = 0.5 -> 1, i.e. 0.42 at
+    mid-development, where a mass linear from 0.125 would be 0.56."""
+    alone, muscle = parse_schedule("mass:0.125@2000"), parse_schedule("muscle:0.5@2000")
+    assert isinstance(alone, MusclePath)
+    for g in (1, 2, 500, 1000, 1999, 2000, 3000):
+        assert alone(g).mass == pytest.approx(muscle(g).mass, rel=1e-12)
+        assert alone(g).size == alone(g).stiffness == alone(g).gravity == 1.0
+    assert alone(1000).mass == pytest.approx((0.5 + 0.5 * 999 / 1999) ** 3) == pytest.approx(0.4217, abs=1e-4)
+    assert parse_schedule("linear-mass:0.125@2000")(1000).mass == pytest.approx(0.5623, abs=1e-4)
+    # stiffness alone is the muscle model's stiffness (0.49 = 0.7**2), gravity cubic like mass
+    assert parse_schedule("stiffness:0.49@2000")(1000).stiffness == pytest.approx(
+        MuscleModel(0.7, 2000)(1000).stiffness, rel=1e-12)
+    assert parse_schedule("stiffness:4@3")(2).stiffness == pytest.approx(1.5 ** 2)
+    assert parse_schedule("gravity:0.125@3")(2).gravity == pytest.approx(0.75 ** 3)
+    assert parse_schedule("gravity:0@3")(2).gravity == pytest.approx(0.5 ** 3)
+    # size alone is linear either way
+    assert parse_schedule("size:0.5@3")(2).size == parse_schedule("linear-size:0.5@3")(2).size == 0.75
+    assert parse_schedule("size:0.5@3") != parse_schedule("linear-size:0.5@3")
 
 
 @settings(max_examples=60, deadline=None)
@@ -47,6 +85,7 @@ def test_paper_numbers():
     assert parse_schedule("adult")(1) == Morphology()
     assert parse_schedule("stiffness:4")(1).stiffness == 4.0
     assert parse_schedule("mass:0.125").length == 2000
+    assert parse_schedule("mass:0.125")(1) == Morphology(mass=0.125)
 
 
 def test_composition():
@@ -54,14 +93,23 @@ def test_composition():
     assert isinstance(s, Compose)
     assert s(1) == Morphology(size=0.5, mass=0.125)
     assert s(1000) == Morphology(size=s(1000).size, mass=1.0)
+    assert s(500).mass == pytest.approx((0.5 + 0.5 * 499 / 999) ** 3)
     assert s(2000) == Morphology()
     assert s.spec == "size:0.5@2000+mass:0.125@1000"
     assert parse_schedule(s.spec) == s
 
 
-@pytest.mark.parametrize("text", ["muscle:0.5@2000", "adult", "gravity:0.125@500", "stiffness:4@0"])
+@pytest.mark.parametrize("text", ["muscle:0.5@2000", "adult", "gravity:0.125@500", "stiffness:4@0",
+                                  "linear-mass:0.25@2000", "LINEAR-Stiffness:4@10+mass:0.125@5"])
 def test_spec_round_trip(text):
     assert parse_schedule(text).spec == parse_schedule(parse_schedule(text).spec).spec
+    assert parse_schedule(parse_schedule(text).spec) == parse_schedule(text)
+
+
+def test_linear_and_paper_spellings_are_kept_apart():
+    assert parse_schedule("linear-mass:0.25@2000").spec == "linear-mass:0.25@2000"
+    assert parse_schedule("mass:0.25@2000").spec == "mass:0.25@2000"
+    assert type(parse_schedule("linear-gravity:0.5")) is Linear and type(parse_schedule("gravity:0.5")) is MusclePath
 
 
 @pytest.mark.parametrize("text, message", [
@@ -70,6 +118,9 @@ def test_spec_round_trip(text):
     ("size:0", "> 0"), ("mass:-1", "> 0"), ("gravity:-0.5", ">= 0"), ("adult:2", "adult"),
     ("adult+size:0.5", "adult"), ("size:0.5@@2", "not an integer"), ("size:nan", "finite"),
     ("size:0.5 mass:1", "not a number"),
+    ("linear-muscle:0.5", "linear-mass:S"), ("linear-masss:0.5", "unknown characteristic 'masss'"),
+    ("linear-mass", "needs a start value"), ("linear-:0.5", "unknown characteristic ''"),
+    ("linear-mass:-1", "> 0"), ("linear-size:0.5@1.5", "not an integer"),
 ])
 def test_malformed_schedules(text, message):
     with pytest.raises(ValueError, match=message):
