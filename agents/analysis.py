@@ -28,16 +28,47 @@ def best_per_generation(frame) -> pd.DataFrame:
     return grouped.rename("best").reset_index()
 
 
+def _champion_row(run: pd.DataFrame, window: int = FINAL_WINDOW) -> pd.Series:
+    """The record of the best individual of the run's last ``window`` generations (the first of equals)."""
+    last = run[run.generation > run.generation.max() - window]
+    return last.loc[last.fitness.idxmax()]
+
+
 def final_fitness(frame, window: int = FINAL_WINDOW, best: int = FINAL_BEST) -> pd.DataFrame:
     """Per run: the mean of the ``best`` best fitnesses of its last ``window`` generations,
-    and whether the best of them rolled.  Columns condition, seed, final, rolled."""
+    and whether the best of them (the run's :func:`champion`) rolled.  Columns condition,
+    seed, final, rolled."""
     rows = []
     for (condition, seed), run in frame.groupby(["condition", "seed"], sort=False):
         last = run[run.generation > run.generation.max() - window]
         top = last.nlargest(best, "fitness")
         rows.append({"condition": condition, "seed": seed, "final": float(top.fitness.mean()),
-                     "rolled": bool(top.iloc[0].rolled)})
+                     "rolled": bool(_champion_row(run, window).rolled)})
     return pd.DataFrame(rows)
+
+
+def final_fitness_curve(frame, window: int = FINAL_WINDOW, best: int = FINAL_BEST) -> pd.DataFrame:
+    """The final fitness as a moving window (the paper's Fig. 3B): per run and generation g,
+    the mean of the ``best`` best fitnesses of generations g - window + 1 .. g (of all there
+    are before generation ``window``).  At a run's last generation it is its
+    :func:`final_fitness`.  Columns condition, seed, generation, final."""
+    rows = []
+    for (condition, seed), run in frame.groupby(["condition", "seed"], sort=False):
+        first = int(run.generation.min())
+        n = int(run.generation.max()) - first + 1
+        # each generation's `best` best fitnesses (NaN where it has fewer), then windows of them
+        top = np.full((n, best), np.nan)
+        ranked = run.sort_values("fitness", ascending=False, kind="stable")
+        rank = ranked.groupby("generation").cumcount().to_numpy()
+        keep = rank < best
+        top[ranked.generation.to_numpy()[keep] - first, rank[keep]] = ranked.fitness.to_numpy()[keep]
+        padded = np.vstack([np.full((window - 1, best), np.nan), top])
+        windows = np.lib.stride_tricks.sliding_window_view(padded, window, axis=0).reshape(n, -1)
+        descending = -np.sort(-windows, axis=1)[:, :best]          # NaN sorts last
+        rows.append(pd.DataFrame({"condition": condition, "seed": seed,
+                                  "generation": np.arange(first, first + n),
+                                  "final": np.nanmean(descending, axis=1)}))
+    return pd.concat(rows, ignore_index=True)
 
 
 def mean_with_ci(values, confidence: float = 0.99, axis: int = 0):
@@ -133,8 +164,7 @@ def genealogy_distance(lineage: pd.DataFrame, member: int, since_generation: int
 
 def champion(run: pd.DataFrame, window: int = FINAL_WINDOW) -> int:
     """The member with the best fitness in the run's last ``window`` generations."""
-    last = run[run.generation > run.generation.max() - window]
-    return int(last.loc[last.fitness.idxmax(), "member"])
+    return int(_champion_row(run, window).member)
 
 
 def champion_mutation_distances(run: pd.DataFrame) -> np.ndarray:
@@ -153,24 +183,30 @@ def rolling_mean(values, window: int = 101) -> np.ndarray:
 
 
 def genealogy_summary(frame) -> pd.DataFrame:
-    """Per run: final fitness, champion, its genealogy distance from the initial population."""
+    """Per run: its champion (the best individual of the last 50 generations), the champion's
+    fitness, whether it rolled, its genealogy distance from the initial population, and the
+    run's final fitness.  Columns condition, seed, champion, fitness, rolled,
+    genealogy_distance, final."""
     final = final_fitness(frame).set_index(["condition", "seed"])
     rows = []
     for (condition, seed), run in frame.groupby(["condition", "seed"], sort=False):
         lineage = lineage_table(run)
-        c = champion(run)
-        rows.append({"condition": condition, "seed": seed, "champion": c,
-                     "genealogy_distance": genealogy_distance(lineage, c),
+        best = _champion_row(run)
+        c = int(best.member)
+        rows.append({"condition": condition, "seed": seed, "champion": c, "fitness": float(best.fitness),
+                     "rolled": bool(best.rolled), "genealogy_distance": genealogy_distance(lineage, c),
                      "final": final.loc[(condition, seed), "final"]})
     return pd.DataFrame(rows)
 
 
 def genealogy_fitness_correlation(summary: pd.DataFrame) -> pd.DataFrame:
-    """Pearson r (and p) between genealogy distance and final fitness, within each condition."""
+    """Pearson r (and p) between the champion's genealogy distance and its fitness, within each
+    condition (the paper's Fig. 5D: "the fitness of the best individual ... (chosen within the
+    last 50 generations) to its genealogy distance to its ancestor in the initial population")."""
     rows = []
     for condition, group in summary.groupby("condition", sort=False):
-        if len(group) >= 3 and group.genealogy_distance.std() > 0 and group.final.std() > 0:
-            r = stats.pearsonr(group.genealogy_distance, group.final)
+        if len(group) >= 3 and group.genealogy_distance.std() > 0 and group.fitness.std() > 0:
+            r = stats.pearsonr(group.genealogy_distance, group.fitness)
             rows.append({"condition": condition, "pearson_r": float(r.statistic), "p": float(r.pvalue)})
         else:
             rows.append({"condition": condition, "pearson_r": float("nan"), "p": float("nan")})
@@ -182,7 +218,9 @@ def pca(points: np.ndarray, components: int = 2) -> np.ndarray:
     x = np.asarray(points, dtype=float)
     x = x - x.mean(axis=0)
     _, _, vt = np.linalg.svd(x, full_matrices=False)
-    return x @ vt[:components].T
+    xy = x @ vt[:components].T
+    # fewer points (or genes) than components: the missing components are 0
+    return np.pad(xy, ((0, 0), (0, components - xy.shape[1])))
 
 
 # --- figures ------------------------------------------------------------------------
@@ -272,8 +310,9 @@ def _best_tables(frame, condition):
 
 
 def figure_fitness_curves(frame, ax=None, confidence=0.99, min_runs: int = MIN_RUNS_FOR_BAND):
-    """Best-of-generation fitness per condition (Fig. 3B): every run as a thin line, the mean
-    over runs in bold, and, with at least ``min_runs`` runs, the mean's bootstrapped CI."""
+    """Best-of-generation fitness per condition (``devoevo plot``; the paper's Fig. 3B is
+    :func:`figure_final_fitness_curves`): every run as a thin line, the mean over runs in bold,
+    and, with at least ``min_runs`` runs, the mean's bootstrapped CI."""
     plt = _plt()
     fig = None
     if ax is None:
@@ -286,6 +325,31 @@ def figure_fitness_curves(frame, ax=None, confidence=0.99, min_runs: int = MIN_R
     ax.set_xlabel("generation")
     ax.set_ylabel("best fitness of the generation (m)")
     ax.set_title(_band_title("Best fitness", banded, confidence, min_runs), fontsize=10)
+    ax.legend(frameon=False, fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def figure_final_fitness_curves(frame, ax=None, confidence=0.99, min_runs: int = MIN_RUNS_FOR_BAND,
+                                window: int = FINAL_WINDOW, best: int = FINAL_BEST):
+    """The paper's Fig. 3B: the final fitness as a moving window (:func:`final_fitness_curve`,
+    the mean of the ten best of the last 50 generations) per condition; every run as a thin
+    line, the mean over runs in bold and, with at least ``min_runs`` runs, its bootstrapped CI."""
+    plt = _plt()
+    fig = None
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7, 4.2))
+    curves = final_fitness_curve(frame, window, best)
+    banded = []
+    for i, condition in enumerate(_conditions(frame)):
+        wide = curves[curves.condition == condition].pivot(index="generation", columns="seed", values="final")
+        whole = {seed: (wide[seed].dropna().index, wide[seed].dropna().to_numpy()) for seed in wide.columns}
+        table = wide.dropna()
+        banded.append(_runs_and_mean(ax, table.index, table, f"{condition} ({table.shape[1]} runs)",
+                                     f"C{i % 10}", confidence, min_runs, x_of_run=whole))
+    ax.set_xlabel("generation")
+    ax.set_ylabel(f"final fitness (m): mean of the {best} best\nof the last {window} generations")
+    ax.set_title(_band_title("Final fitness", banded, confidence, min_runs), fontsize=10)
     ax.legend(frameon=False, fontsize=8)
     ax.grid(alpha=0.3)
     return fig
@@ -409,16 +473,23 @@ def figure_mutation_distance(frame, window: int = 101):
 
 
 def figure_genealogy_fitness(summary: pd.DataFrame):
-    """Final fitness against the champion's genealogy distance, per condition (Fig. 5D)."""
+    """The champion's fitness against its genealogy distance, per condition (Fig. 5D); rolling
+    champions as open circles."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 4.2))
     corr = genealogy_fitness_correlation(summary).set_index("condition")
     for i, (condition, group) in enumerate(summary.groupby("condition", sort=False)):
         r = corr.loc[condition, "pearson_r"]
-        ax.scatter(group.genealogy_distance, group.final, s=14, color=f"C{i % 10}",
+        colour = f"C{i % 10}"
+        rolled = group.rolled.to_numpy(bool)
+        ax.scatter(group.genealogy_distance[~rolled], group.fitness[~rolled], s=14, color=colour,
                    label=f"{condition} (r = {r:.2f})")
+        if rolled.any():
+            ax.scatter(group.genealogy_distance[rolled], group.fitness[rolled], s=18, facecolors="none",
+                       edgecolors=colour, label=f"{condition}, rolled")
     ax.set_xlabel("genealogy distance of the champion")
-    ax.set_ylabel("final fitness (m)")
+    ax.set_ylabel("fitness of the champion (m)")
+    ax.set_title("Best individual of the last 50 generations of each run", fontsize=10)
     ax.legend(frameon=False, fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -627,7 +698,7 @@ def report(condition_dirs, out) -> Path:
     corr = genealogy_fitness_correlation(summary).set_index("condition")
     figures = {
         "fig3a_runs": figure_runs(frame),
-        "fig3b_fitness": figure_fitness_curves(frame),
+        "fig3b_fitness": figure_final_fitness_curves(frame),
         "fig3c_final_fitness": figure_final_boxplots(final),
         "fig4_rolling": figure_rolling_split(final),
         "fig5a_genealogy_pca": figure_genealogy_pca(frame),
@@ -642,7 +713,10 @@ def report(condition_dirs, out) -> Path:
              f"Final fitness: mean of the {FINAL_BEST} best fitnesses of the last {FINAL_WINDOW} generations "
              f"of each run; 99 % CI of the mean over runs; p: paired Wilcoxon signed-rank test against "
              f"`{conditions[0]}` on common seeds (Shapiro-Wilk p of the differences alongside); "
-             f"significance at {ALPHA}."
+             f"significance at {ALPHA}. Rolling: the run's champion (the best individual of its last "
+             f"{FINAL_WINDOW} generations) rolled; genealogy distance: the champion's, from the initial "
+             f"population; r: Pearson correlation of the champion's genealogy distance and its fitness "
+             f"over the runs (Fig. 5D)."
              + (f" Evo-devo conditions ({', '.join(reevaluated)}): their last {FINAL_WINDOW} generations "
                 f"re-evaluated on the adult robot." if reevaluated else ""), "",
              "| condition | runs | generations | final fitness (mean ± 99 % CI) | median | p vs first | "

@@ -34,6 +34,70 @@ def test_final_fitness_is_the_mean_of_ten_best_in_the_last_50_generations():
     assert analysis.final_fitness(frame).final.iloc[0] == pytest.approx(expected)
 
 
+def _brute_force_curve(run, window=50, best=10):
+    out = {}
+    for g in sorted(run.generation.unique()):
+        w = run[(run.generation > g - window) & (run.generation <= g)]
+        out[g] = np.sort(w.fitness.to_numpy())[::-1][:best].mean()
+    return out
+
+
+def test_fig3b_plots_the_final_fitness_as_a_moving_window():
+    rng = np.random.default_rng(3)
+    noisy = rng.normal(0, 50, (130, 20))
+    frame = pd.concat([synthetic_run(seed=s, generations=130, n=20, fitness=lambda g, i, s=s: g + noisy[g - 1, i] * s)
+                       for s in (1, 2, 3)], ignore_index=True)
+    curve = analysis.final_fitness_curve(frame)
+    for seed, run in frame.groupby("seed"):
+        mine = curve[curve.seed == seed].set_index("generation").final
+        expected = _brute_force_curve(run)
+        assert mine.index.tolist() == list(range(1, 131))
+        assert np.allclose(mine.to_numpy(), [expected[g] for g in mine.index])
+        # at the last generation: the run's final fitness
+        assert mine.loc[130] == pytest.approx(analysis.final_fitness(run).final.iloc[0])
+    # not the best of each generation (what the figure used to show)
+    best = analysis.best_per_generation(frame).set_index(["seed", "generation"]).best
+    assert not np.allclose(curve.set_index(["seed", "generation"]).final, best)
+    # fewer than ten fitnesses so far: the mean of all of them
+    tiny = synthetic_run(generations=3, n=2, fitness=lambda g, i: float(g * 10 + i))
+    assert analysis.final_fitness_curve(tiny).final.tolist() == [0.5 + 10, np.mean([10, 11, 20, 21]),
+                                                                   np.mean([10, 11, 20, 21, 30, 31])]
+    # the report's figure: each run thin, the bold line is the mean of the runs' curves
+    ax = analysis.figure_final_fitness_curves(frame).axes[0]
+    bold = [line for line in ax.get_lines() if line.get_linewidth() > 1.5]
+    wide = curve.pivot(index="generation", columns="seed", values="final")
+    assert len(bold) == 1 and np.allclose(bold[0].get_ydata(), wide.mean(axis=1))
+    assert "Final fitness" in ax.get_title() and "10 best\nof the last 50" in ax.get_ylabel()
+
+
+def test_fig5d_uses_the_best_individual_and_its_rolling_flag():
+    # the champion (generation 60, member index 0) rolls; the other nine of the ten best do not,
+    # and its fitness stands far above the run's final fitness
+    def fitness(g, i):
+        return 1000.0 if (g, i) == (60, 0) else float(g * 10 + i)
+
+    runs = []
+    for seed in (1, 2, 3):
+        run = synthetic_run(seed=seed, generations=60, n=4, fitness=lambda g, i, s=seed: fitness(g, i) * s)
+        run["rolled"] = (run.generation == 60) & (run["index"] == 0)
+        runs.append(run)
+    frame = pd.concat(runs, ignore_index=True)
+    summary = analysis.genealogy_summary(frame)
+    assert summary.fitness.tolist() == [1000.0, 2000.0, 3000.0]
+    assert summary.rolled.all() and analysis.final_fitness(frame).rolled.all()
+    assert (summary.final < 0.7 * summary.fitness).all()
+    # the correlation is the champion's fitness against its genealogy distance, not the final fitness
+    hand = pd.DataFrame({"condition": ["c"] * 5, "seed": range(5), "genealogy_distance": [1, 2, 3, 4, 5.0],
+                         "fitness": [10, 20, 30, 40, 50.0], "final": [50, 40, 30, 20, 10.0],
+                         "rolled": [False, False, False, True, True]})
+    assert analysis.genealogy_fitness_correlation(hand).pearson_r.iloc[0] == pytest.approx(1.0)
+    ax = analysis.figure_genealogy_fitness(hand).axes[0]
+    filled, hollow = ax.collections[:2]
+    assert filled.get_offsets().tolist() == [[1, 10], [2, 20], [3, 30]]
+    assert hollow.get_offsets().tolist() == [[4, 40], [5, 50]]
+    assert "champion" in ax.get_ylabel()
+
+
 def test_hand_built_genealogy():
     # 0 (root) -> 1 -> 3 ; 0 -> 2 ; 3 re-evaluated as a surviving parent in generation 4
     g = {0: [0, 0, 0], 1: [3, 4, 0], 2: [1, 0, 0], 3: [3, 4, 12]}
@@ -79,13 +143,14 @@ def test_confidence_intervals():
 
 def test_genealogy_fitness_correlation_and_pca():
     summary = pd.DataFrame({"condition": ["c"] * 5, "seed": range(5), "genealogy_distance": [1, 2, 3, 4, 5.0],
-                            "final": [10, 20, 30, 40, 50.0]})
+                            "fitness": [10, 20, 30, 40, 50.0]})
     corr = analysis.genealogy_fitness_correlation(summary)
     assert corr.pearson_r.iloc[0] == pytest.approx(1.0)
     points = np.array([[0, 0, 1], [1, 1, 1], [2, 2, 1], [3, 3, 1.0]])
     xy = analysis.pca(points)
     assert np.allclose(np.abs(xy[:, 0]), [2.1213, 0.7071, 0.7071, 2.1213], atol=1e-3)
     assert np.allclose(xy[:, 1], 0, atol=1e-9)
+    assert analysis.pca(np.array([[0.2, 0.4, 0.6]])).tolist() == [[0.0, 0.0]]    # a one-member genealogy
     assert analysis.rolling_mean(np.r_[np.zeros(50), 101.0, np.zeros(50)], 101)[50] == pytest.approx(1.0)
 
 
