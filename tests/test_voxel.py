@@ -86,21 +86,129 @@ def test_phase_zero_voxels_pulse_as_0_14_sin_2pi_4t():
         assert scale == pytest.approx(1 + 0.14 * np.sin(2 * np.pi * 4 * t), abs=1e-9)
 
 
-def test_small_voxels_pulse_less_and_scales_are_capped():
-    offset, amplitude, _ = voxel.gait_channels(np.array([[0.5, 1.0, 1.75]]), np.zeros((1, 3)))
-    assert amplitude[:, 0].tolist() == pytest.approx([0.14 * 0.25, 0.14, 0.14 * 1.75])
-    genes = voxel.decode(genotype(1.0, 0.5))                  # size factor 1.75: 1.75 * 1.14 > cap
+def test_actuation_is_added_in_nominal_units_and_attenuated_below_nominal_size():
+    """VXS_Voxel.cpp: scale = s + 0.14 min(1, (s - 0.25) / 0.75) sin(...) in nominal units, not
+    s (1 + 0.14 min(1, s) sin(...)), which made large voxels up to 75 % stronger."""
+    sizes = np.array([[0.25, 0.5, 0.625, 1.0, 1.3, 1.75]])
+    offset, amplitude, _ = voxel.gait_channels(sizes, np.zeros((1, 6)))
+    assert offset[:, 0].tolist() == sizes[0].tolist()
+    assert amplitude[:, 0] == pytest.approx([0.0, 0.14 / 3, 0.07, 0.14, 0.14, 0.14], abs=1e-15)
+    genes = voxel.decode(genotype(0.7, 0.5))                  # size factor 1.3, phase 0
+    assert genes["size_start"] == pytest.approx(1.3)
+    world = make_world([Morphology()], genes["size_start"])
+    seen = []
+    run_voxel_gaits(world, genes, on_chunk=lambda w: seen.append((w.step, voxel_scales(w).mean())))
+    for step, scale in seen[1:40]:
+        t = (step - 1 - SETTLE_STEPS) * voxel.DT
+        assert scale == pytest.approx(1.3 + 0.14 * np.sin(2 * np.pi * 4 * t), abs=1e-9)
+
+
+def test_scale_limits():
+    """Voxelyze keeps a voxel's previous scale past 0.25 and 1.75, the engine clamps: the lower
+    limit is never reached under the amplitude law, and at the upper one the clamp and the hold
+    differ by less than one step's change of the pulse."""
+    s = np.linspace(0.25, 1.75, 601)
+    assert (s - voxel.actuation_amplitude(s) >= voxel.SCALE_BOUNDS[0] - 1e-12).all()
+    assert (s + voxel.actuation_amplitude(s) > voxel.SCALE_BOUNDS[1]).any()
+    genes = voxel.decode(genotype(1.0, 0.5))                  # size factor 1.75: 1.75 + 0.14 > cap
     world = make_world([Morphology()], genes["size_start"])
     peak = []
     run_voxel_gaits(world, genes, on_chunk=lambda w: peak.append(voxel_scales(w).max()))
     assert max(peak) == pytest.approx(1.75)
+    # Voxelyze's hold (VXS_Voxel.cpp, "apply limits to scale") on our 2 ms grid, against the clamp
+    t = np.arange(0, 2.0, voxel.DT)
+    target = 1.75 + 0.14 * np.sin(2 * np.pi * 4 * t)
+    held, last = [], 1.75
+    for x in target:
+        if (x < last and x < 0.25) or (x > last and x > 1.75):
+            x = last
+        held.append(x)
+        last = x
+    gap = np.abs(np.array(held) - np.minimum(target, 1.75))
+    assert 0 < gap.max() <= 0.14 * 2 * np.pi * 4 * voxel.DT
 
 
-def test_size_genes_are_mirror_symmetric():
+def test_voxels_grow_from_nominal_to_their_size_in_the_first_quarter_second():
+    """VXS_Voxel.cpp, "Prenatal linear development": a voxel starts at nominal size and reaches
+    its genetic size linearly at half the 0.5 s settling time."""
+    from devoevo_gym.envs.voxel import grow_and_settle
+
+    assert voxel.prenatal_sizes([1.75, 0.25], 0.0).tolist() == [1.0, 1.0]
+    assert voxel.prenatal_sizes([1.75, 0.25], 0.125).tolist() == [1.375, 0.625]
+    assert voxel.prenatal_sizes([1.75, 0.25], 0.25).tolist() == voxel.prenatal_sizes([1.75, 0.25], 0.4).tolist()
+    g = genotype(1.0, 0.5)
+    g[:12] = 0.0                                              # half the pairs at size 0.25, half at 1.75
+    genes = voxel.decode(g)
+    sizes = genes["size_start"][0]
+    assert set(sizes) == {0.25, 1.75}
+    world = make_world([Morphology()], genes["size_start"])
+    half = world.radius[:, :1].copy()
+    assert (world.ch_offset[:, 0] == 1.0).all() and (half == 0.5 * voxel.VOXEL).all()    # nominal at t = 0
+    grow_and_settle(world, genes["size_start"], genes["phase_start"], half, until_step=63)
+    ramp = 1 + 62 * voxel.DT / 0.25 * (sizes - 1)                    # the sizes of the last step run
+    assert world.ch_offset[:, 0] == pytest.approx(ramp) and world.radius[:, 0] == pytest.approx(half[:, 0] * ramp)
+    assert world.step < world.actuation_step                         # no pulse yet
+    grow_and_settle(world, genes["size_start"], genes["phase_start"], half)
+    assert world.step == SETTLE_STEPS and world.ch_offset[:, 0] == pytest.approx(sizes)
+    assert world.radius[:, 0] == pytest.approx(half[:, 0] * sizes)
+    # a uniformly grown lattice keeps its shape and comes to rest by 0.5 s
+    genes = voxel.decode(genotype(1.0, 0.5))
+    world = make_world([Morphology()], genes["size_start"])
+    grow_and_settle(world, genes["size_start"], genes["phase_start"], world.radius[:, :1].copy())
+    assert np.abs(world.spring_lengths()[:, 0] / world.rest[:, 0] - 1).max() < 0.03
+    assert np.abs(world.vel[:, :, 0]).max() < 1e-4
+    assert (world.pos[2, :, 0] - world.radius[:, 0]).min() == pytest.approx(0.0, abs=1e-5)     # on the floor
+
+
+def test_size_genes_are_mirror_symmetric_about_the_direction_of_travel():
     g = np.random.default_rng(0).random(72)
-    sizes = voxel.decode(g)["size_start"][0].reshape(4, 4, 3)
-    assert np.array_equal(sizes, sizes[::-1])
-    assert not np.array_equal(sizes[0], sizes[1])
+    sizes = voxel.decode(g)["size_start"][0].reshape(4, 4, 3)        # lattice (x forward, y lateral, z)
+    assert np.array_equal(sizes, sizes[:, ::-1])                     # left-right
+    assert not np.array_equal(sizes, sizes[::-1])                    # not front-back
+    # in Kriegman's arrays (X lateral, Y forward, Z): networks.py's enforce_symmetry copies X >= 2 onto X < 2
+    his = np.empty(48)
+    his[voxel.kriegman_index()] = sizes.ravel()
+    his = his.reshape(4, 4, 3)
+    assert np.array_equal(his[:2], his[::-1][:2]) and not np.array_equal(his[0], his[1])
+    # size gene k is written on its rate group's voxel (X >= 2) and its mirror; phase gene p is voxel p
+    groups = voxel.rate_groups("evo")
+    assert [len(b) for b in groups] == [24, 48] and groups[1] == list(range(48))
+    base = voxel.decode(np.full(72, 0.5))
+    for k in (0, 7, 23):
+        h = np.full(72, 0.5)
+        h[k] = 1.0
+        changed = np.flatnonzero(voxel.decode(h)["size_start"][0] != base["size_start"][0])
+        X, rest = divmod(groups[0][k], 12)
+        assert X >= 2 and sorted(voxel.kriegman_index()[changed]) == sorted([groups[0][k], (3 - X) * 12 + rest])
+        h = np.full(72, 0.5)
+        h[24 + k] = 1.0
+        changed = np.flatnonzero(voxel.decode(h)["phase_start"][0] != base["phase_start"][0])
+        assert voxel.kriegman_index()[changed].tolist() == [k]
+    assert voxel.rate_groups("evo-devo") == [groups[0], groups[0], groups[1], groups[1]]
+
+
+def test_a_robot_with_mirrored_phases_moves_symmetrically_about_its_direction_of_travel():
+    """Its sizes mirrored about the x-z plane (which holds the direction of travel, x), and
+    its phases too: the lattice settles and starts to move as its own mirror image."""
+    from devoevo_gym.envs.voxel import grow_and_settle
+
+    rng = np.random.default_rng(5)
+    his_phases = rng.random((4, 4, 3))
+    his_phases[:2] = his_phases[::-1][:2]                           # Kriegman's X (our y) mirrored
+    genes = voxel.decode(np.r_[rng.random(24), his_phases.ravel()])
+    world = make_world([Morphology()], genes["size_start"])
+    grow_and_settle(world, genes["size_start"], genes["phase_start"], world.radius[:, :1].copy())
+    world.run(50)                                                    # and 0.1 s of actuation
+    index = np.arange(48).reshape(4, 4, 3)
+
+    def asymmetry(axis):
+        p = world.pos[:, :, 0]
+        q = p[:, index[::-1].ravel() if axis == 0 else index[:, ::-1].ravel()].copy()
+        q[axis] = 2 * p[axis].mean() - q[axis]
+        return np.abs(p - q).max()
+
+    assert asymmetry(1) < 1e-3 * voxel.VOXEL                         # left-right: a mirror image
+    assert asymmetry(0) > 1e-2 * voxel.VOXEL                         # front-back: not
 
 
 def test_evo_devo_interpolates_size_and_phase():

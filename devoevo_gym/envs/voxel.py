@@ -16,27 +16,61 @@ from devoevo_gym.physics import World
 from devoevo_gym.robots import voxel as vx
 
 SETTLE_STEPS = round(vx.SETTLE_TIME / vx.DT)
+PRENATAL_STEPS = round(vx.PRENATAL_TIME / vx.DT)   # the voxels grow from nominal to their size (0.25 s)
 EPISODE_STEPS = round(vx.EPISODE_TIME / vx.DT)
 GROWTH_STEPS = round(0.01 / vx.DT)      # evo-devo: sizes and phases updated every 10 ms
 FRAME_STEPS = round(0.05 / vx.DT)       # a rendered frame every 50 ms (20 fps)
 
 
 def make_world(morphologies, start_sizes, solver=None) -> World:
-    """A World of voxel robots (no motor noise: Kriegman et al. have none).
+    """A World of voxel robots (no motor noise: Kriegman et al. have none), at nominal size.
 
+    Every voxel starts at its nominal size, as Voxelyze's voxels do
+    (``ResetVoxel``), channels and contact radii included;
+    :func:`run_voxel_gaits` then grows them to ``start_sizes`` over the first
+    0.25 s.
+
+    :param start_sizes: (n_bodies, n_voxels) the voxels' genetic size factors
+        at the start of the episode, checked here.
     :param solver: a solver name (``"converged"``, the default; ``"paper"``:
         one 2 ms step of 5 sweeps) or :class:`~devoevo_gym.physics.Solver`.
     """
     morphologies = [Morphology.coerce(m) for m in morphologies]
-    bodies = [vx.build_body(m, s) for m, s in zip(morphologies, start_sizes)]
-    return World(bodies, gravity=[vx.GRAVITY * m.gravity for m in morphologies], noise_std=0.0,
-                 noise_keys=np.zeros(len(bodies), np.uint64), dt=vx.DT, solver=solver, restitution=0.0,
-                 omega=2 * np.pi * vx.FREQUENCY, actuation_step=SETTLE_STEPS, channel_bounds=vx.SCALE_BOUNDS)
+    n = int(np.prod(vx.LATTICE))
+    start_sizes = np.asarray(start_sizes, dtype=float)
+    if start_sizes.shape != (len(morphologies), n):
+        raise ValueError(f"start_sizes must have shape ({len(morphologies)}, {n}), got {start_sizes.shape}")
+    bodies = [vx.build_body(m, np.ones(n)) for m in morphologies]
+    world = World(bodies, gravity=[vx.GRAVITY * m.gravity for m in morphologies], noise_std=0.0,
+                  noise_keys=np.zeros(len(bodies), np.uint64), dt=vx.DT, solver=solver, restitution=0.0,
+                  omega=2 * np.pi * vx.FREQUENCY, actuation_step=SETTLE_STEPS, channel_bounds=vx.SCALE_BOUNDS)
+    world.set_offsets(np.ones((n, len(bodies))))
+    return world
 
 
 def _set_voxels(world: World, sizes, phases):
     offset, amplitude, phase = vx.gait_channels(sizes, phases)
     world.set_gait(amplitude, phase, offset)
+
+
+def grow_and_settle(world: World, sizes, phases, half_side, until_step: int = SETTLE_STEPS) -> None:
+    """Run a nominal-size world (:func:`make_world`) to ``until_step``: the voxels grow
+    linearly from nominal to ``sizes`` over the first 0.25 s, one control step at a time
+    (Voxelyze's prenatal development), then hold them.  No actuation before 0.5 s.
+
+    :param sizes, phases: (n_bodies, n_voxels) the genetic sizes and the phases.
+    :param half_side: (n_voxels, n_bodies) half the nominal side of each voxel (its
+        contact radius at size 1).
+    """
+    while world.step < min(until_step, PRENATAL_STEPS):
+        current = vx.prenatal_sizes(sizes, world.step * vx.DT)
+        _set_voxels(world, current, phases)
+        world.set_radius(half_side * current.T)
+        world.run(1)
+    if world.step < until_step:
+        _set_voxels(world, sizes, phases)
+        world.set_radius(half_side * np.asarray(sizes, float).T)
+        world.run(until_step - world.step)
 
 
 def draw_voxel_robot(world: World, lane: int = 0, width: int = 640, height: int = 400,
@@ -66,9 +100,9 @@ def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> dict:
     n = world.n_bodies
     evo_devo = not (np.array_equal(genes["size_start"], genes["size_end"])
                     and np.array_equal(genes["phase_start"], genes["phase_end"]))
-    _set_voxels(world, genes["size_start"], genes["phase_start"])
-    radius_per_size = world.radius[:, :n] / genes["size_start"].T       # half the voxel side, per lane
-    world.run(SETTLE_STEPS)
+    radius_per_size = world.radius[:, :n].copy()                        # half the voxel side, per lane
+    grow_and_settle(world, genes["size_start"], genes["phase_start"], radius_per_size)
+    # progress along the engine's x axis: Kriegman's finalDistY (see devoevo_gym.robots.voxel)
     x0 = world.centre()[0, :n].copy()
     angle0 = world.track_angle[:n].copy()
     if on_chunk is not None:
@@ -97,29 +131,34 @@ class VoxelGaitEnv(RobotEnv):
     ## Description
     A 4 x 4 x 3 lattice of 1 cm voxels (E = 5 MPa; 1 kg each, as evosoro's
     density of 1e6 kg/m^3 makes them) on a floor with friction 1 (0.5
-    sliding).  Every voxel pulses at 4 Hz with its own phase (amplitude 0.14,
-    less for voxels below nominal size); voxel sizes are evolved too,
-    mirror-symmetric across the x mid-plane.  The first 0.5 s settle without
-    actuation.  See :mod:`devoevo_gym.robots.voxel` for the
-    particle-spring approximation of Voxelyze.
+    sliding).  Voxel sizes are evolved, mirror-symmetric about the vertical
+    plane that holds the direction of travel (left-right, as Kriegman's);
+    every voxel starts at nominal size and grows linearly to its size over
+    the first 0.25 s, and the robot settles until 0.5 s without actuation.
+    Then every voxel pulses at 4 Hz with its own phase: its scale is its size
+    s plus 0.14 min(1, (s - 0.25) / 0.75) sin(2 pi (4 t + phase)) in nominal
+    units (Voxelyze), within [0.25, 1.75].  See :mod:`devoevo_gym.robots.voxel`
+    for the particle-spring approximation of Voxelyze and the frames.
 
     ## Action Space
-    ``Box(0, 1, (genes,), float32)``, the normalised genotype:
-    ``encoding="evo"``: 24 size genes then 48 phase genes (72);
-    ``"evo-devo"``: start sizes, end sizes, start phases, end phases (144),
-    interpolated linearly from 0.5 s to 10.5 s.  Out-of-range, NaN or
-    misshaped genotypes raise ``ValueError``.
+    ``Box(0, 1, (genes,), float32)``, the normalised genotype in Kriegman's
+    voxel order (his X, lateral, slowest): ``encoding="evo"``: 24 size genes
+    (one per mirrored pair) then 48 phase genes (72); ``"evo-devo"``: start
+    sizes, end sizes, start phases, end phases (144), interpolated linearly
+    from 0.5 s to 10.5 s.  Out-of-range, NaN or misshaped genotypes raise
+    ``ValueError``.
 
     ## Observation Space
     The morphology coefficients (size, stiffness, mass, gravity), as for the starfish.
 
     ## Rewards
-    Displacement of the centre of mass along x from 0.5 s to 10.5 s, in body
-    lengths (4 cm).  0.0 if the simulation diverges.
+    Displacement of the centre of mass along the direction of travel (the
+    engine's x axis; Kriegman's Y, his ``finalDistY``) from 0.5 s to 10.5 s,
+    in body lengths (4 cm).  0.0 if the simulation diverges.
 
     ## Episode End
     Every step terminates.  ``info``: ``distance``, ``revolutions`` (turns in
-    the x-z plane), ``rolled`` (>= 2 turns), ``finite``, ``diverged``.  The
+    the x-z plane, about the lateral axis), ``rolled`` (>= 2 turns), ``finite``, ``diverged``.  The
     paper separates shuffling (< 30 body lengths) from rolling (> 30) by distance.
 
     ## Arguments

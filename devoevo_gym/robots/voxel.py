@@ -12,18 +12,32 @@ with rest lengths following the mean size of the two voxels.  This is a
 deliberate approximation (tested for shape stability and for the linear,
 mass-proportional sag of a soft solid), not Voxelyze.
 
-Actuation (Kriegman et al.): every voxel's scale is its size factor times
-``1 + a sin(2 pi (4 t + phase))`` with a = 0.14, attenuated for voxels below
-nominal size (a times the size factor), and capped to [0.25, 1.75].  Each
-voxel is one motor channel; every spring is actuated by its two voxels'
-channels (rest = L0 * side * (scale_i + scale_j) / 2).  The contact radius
-follows the size factor, not the actuation.
+Actuation (Voxelyze's ``VXS_Voxel.cpp``, "Adjust actuation relative to
+size"): a voxel of size factor s has the scale ``s + a(s) sin(2 pi (4 t +
+phase))`` in nominal units, with a(s) = 0.14 min(1, (s - 0.25) / 0.75): the
+pulse is added to the size, not multiplied by it, and only voxels below
+nominal size pulse less.  Each voxel is one motor channel; every spring is
+actuated by its two voxels' channels (rest = L0 * side * (scale_i + scale_j)
+/ 2).  The contact radius follows the size factor, not the actuation.
+Voxelyze holds a voxel's previous scale when the next would pass 0.25 or 1.75;
+the engine clamps the channels to [0.25, 1.75] instead (see ``SCALE_BOUNDS``).
+
+Frames.  The genotype follows Kriegman's arrays, of shape (X, Y, Z) = (4, 4, 3):
+his robot travels along Y (his fitness is ``finalDistY``, ``Evo.py``) and its
+size genes are mirror-symmetric across X (``networks.py``,
+``DirectEncoding.enforce_symmetry``: the voxels X < 2 copy X' = 3 - X), so
+the body is left-right symmetric about its direction of travel.  The engine
+puts his Y along its x axis, the axis it measures progress and rolling
+along, and his X along its y: the lattice of :data:`LATTICE` is (x forward,
+y lateral, z up) and its voxels are in lattice order (x slowest, z fastest).
+:func:`kriegman_index` maps one order to the other.
 
 Genes are normalised to [0, 1] (v = 2 g - 1 in [-1, 1]): a size factor is
-max(0.25, 1 + 0.75 v), mirror-symmetric across the x mid-plane (one gene per
-voxel pair); a phase is v (in cycles), one per voxel.  ``"evo"``: sizes then
-phases (24 + 48 genes).  ``"evo-devo"``: start sizes, end sizes, start phases,
-end phases (24 + 24 + 48 + 48), interpolated from 0.5 s to 10.5 s.
+max(0.25, 1 + 0.75 v), one gene per mirrored voxel pair (24, Kriegman's
+X = 2, 3 half, in his order); a phase is v (in cycles), one per voxel (48,
+in his order).  ``"evo"``: sizes then phases (24 + 48 genes).
+``"evo-devo"``: start sizes, end sizes, start phases, end phases (24 + 24 +
+48 + 48), interpolated from 0.5 s to 10.5 s.
 """
 
 from __future__ import annotations
@@ -47,7 +61,7 @@ VOXEL_MASS = 1.0
 GLOBAL_DAMPING = 0.01
 GRAVITY = 9.81
 FRICTION = 1.0               # static; the engine halves it when sliding (0.5, their dynamic value)
-LATTICE = (4, 4, 3)          # voxels along x (forward), y, z (up)
+LATTICE = (4, 4, 3)          # voxels along x (forward: Kriegman's Y), y (lateral: his X), z (up)
 # A 1 kg voxel on its 5e4 N/m axial springs oscillates at ~36 Hz: 2 ms steps
 # resolve that 14 times a period and the 4 Hz actuation 125 times.  Against
 # 0.25 ms steps, 40 random gaits (a chaotic contact process) moved 0.33 body
@@ -55,9 +69,19 @@ LATTICE = (4, 4, 3)          # voxels along x (forward), y, z (up)
 DT = 0.002
 SETTLE_TIME = 0.5
 EPISODE_TIME = 10.5
-ACTUATION = 0.14
+ACTUATION = 0.14             # TempAmp 39 - TempBase 25 (VX_Environment.cpp) times CTE 0.01
 FREQUENCY = 4.0
-SCALE_BOUNDS = (0.25, 1.75)
+GROWTH_AMPLITUDE = 0.75      # Evo.py: a size factor is 1 + 0.75 v
+# Voxelyze's MinTempFact 0.25 and (1 + GrowthAmplitude); past them it keeps the
+# previous scale (VXS_Voxel.cpp, "apply limits to scale"), the engine clamps.
+# With the amplitude law below the lower bound is never reached (s - a(s) >= 0.25
+# for every s >= 0.25), and at the upper one (s > 1.61) the two differ by less
+# than one step's change of the pulse (0.14 * 2 pi * 4 Hz * dt, 0.007 at 2 ms),
+# the clamp being the hold's limit as the step shrinks.
+SCALE_BOUNDS = (0.25, 1.0 + GROWTH_AMPLITUDE)
+# VXS_Voxel.cpp, "Prenatal linear development": every voxel starts at nominal
+# size and reaches its genetic size linearly at half the settling time (0.25 s)
+PRENATAL_TIME = 0.25
 BODY_LENGTH = LATTICE[0] * VOXEL     # fitness unit: body lengths
 ENCODINGS = ("evo", "evo-devo")
 
@@ -90,29 +114,63 @@ def lattice_springs(shape=LATTICE):
     return np.array(pairs), np.array(lengths), np.array(stiffness)
 
 
-def mirror_index(shape=LATTICE) -> np.ndarray:
-    """(n_voxels,) the size gene of each voxel: voxels (i, j, k) and (nx-1-i, j, k) share one."""
+def kriegman_shape(shape=LATTICE) -> tuple:
+    """Kriegman's array shape (X lateral, Y forward, Z up) of a lattice of ``shape`` (x forward, y lateral, z)."""
+    return (shape[1], shape[0], shape[2])
+
+
+def kriegman_index(shape=LATTICE) -> np.ndarray:
+    """(n_voxels,) for each voxel in lattice order, its index in Kriegman's (X, Y, Z) arrays
+    (X slowest): voxel (x, y, z) of the lattice is his (X, Y, Z) = (y, x, z)."""
     nx, ny, nz = shape
-    return np.array([min(i, nx - 1 - i) * ny * nz + j * nz + k
-                     for i, j, k in itertools.product(range(nx), range(ny), range(nz))])
+    return np.array([j * nx * nz + i * nz + k for i, j, k in itertools.product(range(nx), range(ny), range(nz))])
+
+
+def _n_sizes(shape) -> int:
+    X, Y, Z = kriegman_shape(shape)
+    return (X - X // 2) * Y * Z
+
+
+def mirror_index(shape=LATTICE) -> np.ndarray:
+    """(n_voxels,) the size gene of each voxel in lattice order.
+
+    Kriegman's voxels (X, Y, Z) and (X' = nX - 1 - X, Y, Z) share one gene, that
+    of the one with X >= nX // 2 (``DirectEncoding.enforce_symmetry`` copies it
+    onto the other); the genes are those voxels in his order.  In the lattice,
+    voxels (x, y, z) and (x, ny - 1 - y, z) share one: the body is symmetric
+    about the x-z mid-plane, which holds the direction of travel.
+    """
+    X, Y, Z = kriegman_shape(shape)
+    out = []
+    for i, j, k in itertools.product(*(range(n) for n in shape)):
+        master = max(j, X - 1 - j)                 # his X of the voxel the gene is written on
+        out.append((master - X // 2) * Y * Z + i * Z + k)
+    return np.array(out)
 
 
 def n_genes(encoding: str, shape=LATTICE) -> int:
     if encoding not in ENCODINGS:
         raise ValueError(f"unknown encoding {encoding!r}; use one of {ENCODINGS}")
     n = int(np.prod(shape))
-    sizes = (shape[0] + 1) // 2 * shape[1] * shape[2]
-    return (sizes + n) * (1 if encoding == "evo" else 2)
+    return (_n_sizes(shape) + n) * (1 if encoding == "evo" else 2)
 
 
-def rate_groups(encoding: str = "evo", shape=LATTICE) -> list[int]:
-    """The voxel each gene belongs to, for AFPO's per-voxel mutation rates (a
-    mirrored size gene counts for the voxel on the low-x side)."""
+def rate_groups(encoding: str = "evo", shape=LATTICE) -> list[list[int]]:
+    """Kriegman's networks and the mutation-rate group of their genes, for AFPO.
+
+    One list per network, in genotype order ("evo": sizes, phases; "evo-devo":
+    start sizes, end sizes, start phases, end phases; ``Evo.py``,
+    ``Evo_Devo.py``): for each of its genes, the voxel (in his order) whose
+    evolved mutation rate it uses.  A size gene is written on the voxel with
+    X >= nX // 2 of its pair, whose rate decides whether it mutates
+    (``DirectEncoding.mutate`` draws every voxel, then ``enforce_symmetry``).
+    """
     n = int(np.prod(shape))
-    n_sizes = (shape[0] + 1) // 2 * shape[1] * shape[2]
-    sizes, phases = list(range(n_sizes)), list(range(n))
-    blocks = [sizes, phases] if n_genes(encoding, shape) == n_sizes + n else [sizes, sizes, phases, phases]
-    return [g for block in blocks for g in block]
+    X, Y, Z = kriegman_shape(shape)
+    sizes = [g + (X // 2) * Y * Z for g in range(_n_sizes(shape))]
+    phases = list(range(n))
+    n_genes(encoding, shape)
+    return [sizes, phases] if encoding == "evo" else [sizes, list(sizes), phases, list(phases)]
 
 
 def decode(genotypes, encoding: str = "evo", shape=LATTICE) -> dict:
@@ -129,26 +187,47 @@ def decode(genotypes, encoding: str = "evo", shape=LATTICE) -> dict:
     if (g < 0).any() or (g > 1).any():
         raise ValueError("normalised genes must lie in [0, 1]")
     v = 2.0 * g - 1.0
-    n_sizes = (shape[0] + 1) // 2 * shape[1] * shape[2]
+    n_sizes = _n_sizes(shape)
     n = int(np.prod(shape))
-    mirror = mirror_index(shape)
+    mirror, order = mirror_index(shape), kriegman_index(shape)
 
     def sizes(block):
-        return np.maximum(0.25, 1.0 + 0.75 * block)[:, mirror]
+        return np.maximum(SCALE_BOUNDS[0], 1.0 + GROWTH_AMPLITUDE * block)[:, mirror]
+
+    def phases(block):
+        return block[:, order]
 
     if encoding == "evo":
-        s, p = sizes(v[:, :n_sizes]), v[:, n_sizes:]
+        s, p = sizes(v[:, :n_sizes]), phases(v[:, n_sizes:])
         return {"size_start": s, "size_end": s, "phase_start": p, "phase_end": p}
     s0, s1 = sizes(v[:, :n_sizes]), sizes(v[:, n_sizes:2 * n_sizes])
-    p0, p1 = v[:, 2 * n_sizes:2 * n_sizes + n], v[:, 2 * n_sizes + n:]
+    p0, p1 = phases(v[:, 2 * n_sizes:2 * n_sizes + n]), phases(v[:, 2 * n_sizes + n:])
     return {"size_start": s0, "size_end": s1, "phase_start": p0, "phase_end": p1}
 
 
+def actuation_amplitude(sizes):
+    """The pulse amplitude of voxels of size factors ``sizes``, in nominal units:
+    0.14 min(1, (s - 0.25) / 0.75) (VXS_Voxel.cpp: the actuation times twice the
+    "positive sigmoid" (s - 1) / 0.75 mapped to (0, 1), capped at 0.5)."""
+    sizes = np.asarray(sizes, float)
+    return ACTUATION * np.minimum(1.0, (sizes - 1.0 + GROWTH_AMPLITUDE) / GROWTH_AMPLITUDE)
+
+
 def gait_channels(sizes, phases):
-    """Per-voxel sizes and phases (n, n_voxels) -> channel offset, amplitude, phase (rad), each (n_voxels, n)."""
+    """Per-voxel sizes and phases (n, n_voxels) -> channel offset, amplitude, phase (rad), each (n_voxels, n).
+
+    The scale is offset + amplitude sin(...): the size plus a pulse in nominal
+    units (VXS_Voxel.cpp: ``CtrlTempFact*NominalSize + size*NominalSize``).
+    """
     sizes, phases = np.asarray(sizes, float), np.asarray(phases, float)
-    amplitude = ACTUATION * sizes * np.minimum(1.0, sizes)      # attenuated below nominal size
-    return sizes.T, amplitude.T, (2 * np.pi * phases).T
+    return sizes.T, actuation_amplitude(sizes).T, (2 * np.pi * phases).T
+
+
+def prenatal_sizes(sizes, t):
+    """The voxels' size factors at time ``t`` < 0.5 s: linear from nominal (1) at 0 to
+    ``sizes`` at 0.25 s, then ``sizes`` (VXS_Voxel.cpp, "Prenatal linear development")."""
+    c = min(1.0, max(0.0, float(t) / PRENATAL_TIME))
+    return 1.0 + c * (np.asarray(sizes, float) - 1.0)
 
 
 def build_body(morphology=None, sizes=None, shape=LATTICE) -> Body:
