@@ -553,6 +553,12 @@ def population_best(frame) -> pd.DataFrame:
     return pd.concat(rows, ignore_index=True)
 
 
+def clipped_at_zero(best: pd.DataFrame) -> pd.DataFrame:
+    """A :func:`population_best` table with negative fitness set to 0, as Kriegman's
+    ``plot_main.py`` plots it (``df.fitness <= 0 -> 0``); the records keep the signed values."""
+    return best.assign(best=best.best.clip(lower=0.0))
+
+
 def _median_bands(best: pd.DataFrame, confidence: float, resamples: int, points: int = 400) -> dict:
     """Per condition: (generations, median over runs, CI low, CI high), at most ``points`` generations
     (up to the shortest run: a median needs every run)."""
@@ -576,8 +582,9 @@ def _median_bands(best: pd.DataFrame, confidence: float, resamples: int, points:
 def figure_median_fitness(best, confidence: float = 0.95, resamples: int = 20_000, development_end=None,
                           unit: str = "body lengths"):
     """Median over runs of the population's best fitness (a :func:`population_best` table),
-    with its bootstrapped CI (Kriegman Fig. 2)."""
+    with its bootstrapped CI (Kriegman Fig. 2); negative fitness counts as 0, as in his plots."""
     plt = _plt()
+    best = clipped_at_zero(best)
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for condition, (x, median, low, high) in _median_bands(best, confidence, resamples).items():
         runs = best[best.condition == condition].seed.nunique()
@@ -598,8 +605,10 @@ def figure_median_fitness(best, confidence: float = 0.95, resamples: int = 20_00
 
 def figure_trajectories(best, threshold: float = ROLLING_BODY_LENGTHS, unit: str = "body lengths"):
     """Every run's best fitness over generations (a :func:`population_best` table), one panel
-    per condition, coloured by where it ends: shuffling (below ``threshold``) or rolling (above)."""
+    per condition, coloured by where it ends: shuffling (below ``threshold``) or rolling (above);
+    negative fitness drawn as 0, as in Kriegman's plots."""
     plt = _plt()
+    best = clipped_at_zero(best)
     conditions = list(dict.fromkeys(best.condition))
     fig, axes = plt.subplots(1, len(conditions), figsize=(4.2 * len(conditions), 3.6), sharey=True, squeeze=False)
     for ax, condition in zip(axes[0], conditions):
@@ -621,9 +630,11 @@ def figure_trajectories(best, threshold: float = ROLLING_BODY_LENGTHS, unit: str
 def voxel_report(condition_dirs, out, development_end=None, reference=None) -> Path:
     """The voxel experiment's figures (PNG and SVG) and ``report.md``: per condition the
     median best fitness at the end of development and at the end, with 95 % bootstrapped
-    CIs, rolling runs, and paired Wilcoxon tests against ``reference`` (default: the first)."""
+    CIs, rolling runs, and paired Wilcoxon tests against ``reference`` (default: the first).
+    Negative fitness counts as 0 in the figures and the table, as in Kriegman's plots."""
     out = Path(out)
-    best = population_best(load_records(*condition_dirs))
+    signed = population_best(load_records(*condition_dirs))
+    best = clipped_at_zero(signed)                      # Kriegman's plot_main.py; the csv keeps the sign
     conditions = list(dict.fromkeys(best.condition))
     reference = reference or conditions[0]
     if reference not in conditions:
@@ -644,7 +655,9 @@ def voxel_report(condition_dirs, out, development_end=None, reference=None) -> P
     lines = [f"# Voxel robots: {', '.join(conditions)}", "",
              f"Best fitness in the population (body lengths), median over runs with its 95 % percentile-bootstrap "
              f"CI (20 000 resamples); p: paired Wilcoxon signed-rank test of `{reference}` against each condition "
-             f"on common seeds; rolling: runs above {ROLLING_BODY_LENGTHS:g} body lengths at the end.", "",
+             f"on common seeds; rolling: runs above {ROLLING_BODY_LENGTHS:g} body lengths at the end. "
+             f"Negative fitness counts as 0, as in Kriegman et al.'s plots (`population_best.csv` keeps "
+             f"the signed values).", "",
              "| condition | runs | " + " | ".join(f"{name} (gen {g}): median [95 % CI] | p" for name, g in moments)
              + " | rolling |",
              "|---|---|" + "---|---|" * len(moments) + "---|"]
@@ -671,7 +684,7 @@ def voxel_report(condition_dirs, out, development_end=None, reference=None) -> P
                   + ", ".join(f"{c} seed {s} at {g}" for (c, s), g in short.items()) + "."]
     lines += ["", "## Figures", ""] + [f"![{name}]({name}.png)\n" for name in figures]
     (out / "report.md").write_text("\n".join(lines))
-    best.to_csv(out / "population_best.csv", index=False)
+    signed.to_csv(out / "population_best.csv", index=False)
     return out / "report.md"
 
 

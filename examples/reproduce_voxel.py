@@ -8,12 +8,13 @@ survivors), paired seeds across three conditions:
 * ``evo``: one size and one phase per voxel;
 * ``evo-devo``: start and end size and phase per voxel, interpolated within
   the 10 s of each episode;
-* ``devo-evo``: the evo genotype, and the voxels' mass develops across
-  generations from 0.25 of adult to adult over the first half of the run
+* ``devo-evo``: the evo genotype, and the voxels' mass develops linearly
+  across generations from 0.25 of adult to adult over the first half of the run
   (the paper: over 2000 of 10 000 generations), parents re-evaluated.
 
 The paper runs 30 seeds x 10 000 generations.  The default here (8 seeds x
-400 generations, development 200) took 85 minutes on this project's 2-core machine.  Runs
+400 generations, development 200) took 85 minutes on this project's 2-core machine
+with the voxel model before issue 12's corrections.  Runs
 resume if interrupted; run again once finished to redraw the figures.
 Writes the median fitness with its 95 % bootstrapped CI (20 000 resamples),
 the per-run trajectories split into shuffling (< 30 body lengths) and
@@ -48,7 +49,8 @@ def main():
     devo_evo = "devo-evo" if args.start_mass == 0.25 else f"devo-evo-{args.start_mass:g}"
     conditions = {"evo": ("evo", "adult", False),
                   "evo-devo": ("evo-devo", "adult", False),
-                  devo_evo: ("evo", f"mass:{args.start_mass}@{development}", True)}
+                  # the paper's 3D devo-evo: "The mass then increases linearly with each generation"
+                  devo_evo: ("evo", f"linear-mass:{args.start_mass}@{development}", True)}
     by_condition = {}
     for name, (encoding, schedule, reevaluate) in conditions.items():
         by_condition[name] = condition_tasks(Path(args.runs) / name, schedule, args.generations,

@@ -275,11 +275,31 @@ def test_voxel_report(tmp_path):
     assert "6/6" in text and "0/6" in text                     # devo-evo > 30 body lengths, evo below
 
 
+def test_voxel_figures_count_negative_fitness_as_zero_and_the_csv_keeps_the_sign(tmp_path):
+    """Kriegman's plot_main.py: df.fitness <= 0 -> 0 before the medians."""
+    frames = [synthetic_run("evo", seed, 10, n=2, fitness=lambda g, i, s=seed: -5.0 + s * 0.1 + i)
+              for seed in range(1, 4)]
+    frame = pd.concat(frames, ignore_index=True)
+    best = analysis.population_best(frame)
+    assert (best.best < 0).all()
+    ax = analysis.figure_median_fitness(best, resamples=200).axes[0]
+    assert np.allclose(ax.get_lines()[0].get_ydata(), 0.0)
+    ax = analysis.figure_trajectories(best).axes[0]
+    assert all(np.allclose(line.get_ydata(), 0.0) for line in ax.get_lines() if len(line.get_ydata()) > 2)
+    original, analysis.load_records = analysis.load_records, lambda *dirs, **kwargs: frame
+    try:
+        text = analysis.voxel_report(["evo"], tmp_path).read_text()
+    finally:
+        analysis.load_records = original
+    assert "| evo | 3 | 0.00 [0.00, 0.00] |" in text and "counts as 0" in text
+    assert (pd.read_csv(tmp_path / "population_best.csv").best < 0).all()
+
+
 def test_voxel_runs_get_the_voxel_report_and_replay_exactly(tmp_path, capsys):
     common = ["--env", "DevoEvo/VoxelGait-v0", "--optimizer", "afpo", "--population", "3", "--generations", "4",
               "--seeds", "1-2", "--checkpoint-every", "2", "--quiet"]
     assert cli_main(["evolve", "--schedule", "adult", "--out", str(tmp_path / "evo")] + common) == 0
-    assert cli_main(["evolve", "--schedule", "mass:0.25@2", "--out", str(tmp_path / "devo-evo")] + common) == 0
+    assert cli_main(["evolve", "--schedule", "linear-mass:0.25@2", "--out", str(tmp_path / "devo-evo")] + common) == 0
     assert cli_main(["report", str(tmp_path / "evo"), str(tmp_path / "devo-evo"),
                      "--out", str(tmp_path / "report")]) == 0
     text = (tmp_path / "report" / "report.md").read_text()
