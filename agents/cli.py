@@ -59,7 +59,7 @@ def cmd_evolve(args) -> int:
                                            solver=args.solver)
         dirs = [out]
     figure = experiment.evolve(tasks, dirs, out, executor=args.executor, workers=args.workers,
-                               address=args.address, quiet=args.quiet)
+                               address=args.address, quiet=args.quiet, threads=args.threads)
     print(f"records: {', '.join(str(d) for d in dirs)}\nfigure: {figure}")
     return 0
 
@@ -166,6 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
     evolve.add_argument("--solver", help="physics solver: converged (default) or paper (the authors' literal "
                                          "5 ms step of 5 sweeps, which creates energy in light and stiff robots)")
     evolve.add_argument("--workers", type=_positive_int, default=1, help="parallel runs")
+    evolve.add_argument("--threads", type=_positive_int, default=1,
+                        help="threads per run, over tiles of its batch (same records whatever the number)")
     evolve.add_argument("--executor", choices=["local", "ray"], default="local")
     evolve.add_argument("--address", help="Ray cluster address (default: start a local one)")
     evolve.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from agents.records import RunFolderError
 from agents.runner import RunConfig, run_evolution, run_state
+from devoevo_gym.physics import set_threads
 
 POLL_S = 0.5
 
@@ -33,7 +34,8 @@ def _exit_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-def _run_task(config_dict: dict, run_dir: str) -> str:
+def _run_task(config_dict: dict, run_dir: str, threads: int = 1) -> str:
+    set_threads(threads)
     run_evolution(RunConfig.from_dict(config_dict), run_dir)
     return run_dir
 
@@ -92,9 +94,10 @@ class _Progress:
 
 
 def run_many(tasks, executor: str = "local", workers: int = 1, address: str | None = None,
-             quiet: bool = False) -> list[Path]:
+             quiet: bool = False, threads: int = 1) -> list[Path]:
     """Run every (RunConfig, run_dir) task; resumes those already started.
 
+    :param threads: threads each run simulates its batch in (records do not depend on it).
     :param executor: ``"local"`` (process pool; in-process for 1 worker) or ``"ray"``.
     :param workers: parallel runs (local), or CPUs of a new local Ray cluster.
     :param address: Ray cluster address (``ray.init(address=...)``); None
@@ -105,6 +108,7 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
         raise ValueError(f"workers must be >= 1, got {workers}")
     if executor not in ("local", "ray"):
         raise ValueError(f"unknown executor {executor!r}; use 'local' or 'ray'")
+    set_threads(threads)
     pending, failures = [], []
     for config, run_dir in tasks:
         if run_state(run_dir)["done"]:
@@ -133,7 +137,7 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
         elif executor == "local":
             with ProcessPoolExecutor(max_workers=int(workers), mp_context=get_context("spawn"),
                                      initializer=_exit_with_parent, initargs=(os.getpid(),)) as pool:
-                futures = {pool.submit(_run_task, c.to_dict(), d): d for c, d in pending}
+                futures = {pool.submit(_run_task, c.to_dict(), d, threads): d for c, d in pending}
                 waiting = set(futures)
                 while waiting:
                     finished, waiting = wait(waiting, timeout=POLL_S, return_when=FIRST_COMPLETED)
@@ -145,7 +149,7 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
                             done += 1
                     progress.update(done)
         else:
-            finished, failed = _run_ray(pending, workers, address, lambda n: progress.update(done + n))
+            finished, failed = _run_ray(pending, workers, address, lambda n: progress.update(done + n), threads)
             done += finished
             failures += failed
     finally:
@@ -156,7 +160,7 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
     return [Path(d) for _, d in tasks]
 
 
-def _run_ray(pending, workers, address, on_poll):
+def _run_ray(pending, workers, address, on_poll, threads=1):
     """Run the tasks on Ray; returns (runs finished, [(run_dir, error)])."""
     try:
         import ray
@@ -171,8 +175,8 @@ def _run_ray(pending, workers, address, on_poll):
             ray.init(num_cpus=int(workers), include_dashboard=False, log_to_driver=False,
                      _node_ip_address="127.0.0.1")
     try:
-        remote = ray.remote(num_cpus=1)(_run_task)
-        refs = {remote.remote(c.to_dict(), d): d for c, d in pending}
+        remote = ray.remote(num_cpus=threads)(_run_task)
+        refs = {remote.remote(c.to_dict(), d, threads): d for c, d in pending}
         waiting, finished, failures = list(refs), 0, []
         while waiting:
             ready, waiting = ray.wait(waiting, num_returns=len(waiting), timeout=POLL_S)

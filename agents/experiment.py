@@ -169,12 +169,13 @@ def experiment_tasks(spec: dict, out=None):
     return tasks, dirs, out
 
 
-def evolve(tasks, dirs, out, executor: str = "local", workers: int = 1, address=None, quiet: bool = False) -> Path:
+def evolve(tasks, dirs, out, executor: str = "local", workers: int = 1, address=None, quiet: bool = False,
+           threads: int = 1) -> Path:
     """Run (or resume) the tasks, then draw every condition's fitness into ``out/_figures/fitness.png``."""
     from agents.analysis import plot_fitness
     from agents.executors import run_many
 
-    run_many(tasks, executor=executor, workers=workers, address=address, quiet=quiet)
+    run_many(tasks, executor=executor, workers=workers, address=address, quiet=quiet, threads=threads)
     return plot_fitness(dirs, Path(out) / "_figures" / "fitness.png")     # "_": skipped by Parquet readers
 
 

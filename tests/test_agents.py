@@ -241,6 +241,16 @@ def _tasks(root, seeds=(1, 2)):
     return [(fast_config(seed=s, generations=4, schedule="stiffness:4@4"), root / f"seed_{s:04d}") for s in seeds]
 
 
+def test_threads_do_not_change_records(tmp_path):
+    """20 members: three tiles of lanes, simulated in 1 or 2 threads."""
+    tasks = {n: [(fast_config(generations=2, optimizer_kwargs={"mu": 5, "lam": 15}), tmp_path / f"t{n}" / "seed_0001")]
+             for n in (1, 2)}
+    for n, task in tasks.items():
+        run_many(task, threads=n, quiet=True)
+    one, two = (records.load_records(tmp_path / f"t{n}").drop(columns="condition") for n in (1, 2))
+    pd.testing.assert_frame_equal(one, two)
+
+
 @pytest.mark.slow
 def test_identical_records_across_executors(tmp_path):
     run_many(_tasks(tmp_path / "inline"), workers=1, quiet=True)

@@ -100,6 +100,17 @@ _SYSTEM_LANES = ("inv_mass", "mass", "radius", "mu", "drag", "gravity", "gamma",
                  "link_mass", "act_rest0", "act_gain")
 
 
+_threads = 1
+
+
+def set_threads(n: int) -> None:
+    """Threads each World of this process simulates its tiles of lanes in (from its creation on)."""
+    global _threads
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"threads must be an integer >= 1, got {n!r}")
+    _threads = int(n)
+
+
 def _lanes(array, lo, hi):
     """Lanes lo..hi of an array (or tuple of arrays) with the batch as last axis, contiguous."""
     if isinstance(array, tuple):
@@ -148,7 +159,7 @@ class World:
         self.dt = float(dt)
         self.omega = float(omega)
         self.actuation_step = int(actuation_step)
-        self.threads = 1      # threads over tiles of lanes (see run)
+        self.threads = _threads      # threads over tiles of lanes (see run)
         self.step = 0
         h = self.dt / self.solver.substeps
 
