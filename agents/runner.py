@@ -332,8 +332,15 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
         stored = records.read_json(config_path, "config")
         if not isinstance(stored, dict) or not isinstance(stored.get("run"), dict):
             raise records.RunFolderError(f"{config_path}: not a devoevo run config")
-        # folders from before the solver was a setting were simulated with the paper's
-        stored["run"] = {"solver": "paper", **stored["run"]}
+        if "solver" not in stored["run"]:
+            # folders from before the solver was a setting were simulated with the paper's, and
+            # their mass:/stiffness:/gravity: schedules developed linearly, not along s^3 / s^2
+            if str(stored["run"].get("schedule", "")).split(":")[0] in ("mass", "stiffness", "gravity"):
+                raise records.RunFolderError(
+                    f"{run_dir} was made when {stored['run']['schedule']!r} developed linearly; it now follows "
+                    f"the paper's path (mass and gravity s^3, stiffness s^2): start a new folder, or give "
+                    f"linear-{stored['run']['schedule']} for the old path")
+            stored["run"] = {"solver": "paper", **stored["run"]}
         if stored["run"] != json.loads(json.dumps(config.to_dict())):
             diffs = [f"{k}: {stored['run'].get(k)!r} in the folder vs {v!r} now"
                      for k, v in config.to_dict().items() if stored["run"].get(k) != v]

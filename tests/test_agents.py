@@ -207,6 +207,13 @@ def test_the_solver_is_part_of_a_runs_config(tmp_path):
     with pytest.raises(records.RunFolderError, match="solver: 'paper' in the folder vs 'converged'"):
         run_evolution(fast_config(generations=2), paper)
     assert RunConfig.from_dict(old["run"]).solver == "paper"
+    # such an old folder with a schedule whose meaning changed is refused
+    stiff = run_evolution(fast_config(generations=2, solver="paper", schedule="stiffness:4@2"), tmp_path / "s")
+    old = json.loads((stiff / records.CONFIG).read_text())
+    del old["run"]["solver"]
+    (stiff / records.CONFIG).write_text(json.dumps(old))
+    with pytest.raises(records.RunFolderError, match="developed linearly.*linear-stiffness"):
+        run_evolution(fast_config(generations=2, solver="paper", schedule="stiffness:4@2"), stiff)
     # the two solvers simulate different physics: the same seeds give other fitness
     a = records.load_records(run).fitness.to_numpy()
     b = records.load_records(paper).fitness.to_numpy()
