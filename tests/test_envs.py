@@ -194,6 +194,36 @@ def test_closed_loop_vector_env_matches_single_envs(rng):
         done = vterm | vtrunc
 
 
+
+@pytest.mark.parametrize("env_id, frame_skip", [(CLOSED, 5000), ("DevoEvo/Voxel-v0", 2500)])   # 3 and 2 steps
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+def test_closed_loop_vector_env_gives_the_single_envs_info(env_id, frame_skip, mode, rng):
+    from gymnasium.vector import AutoresetMode
+
+    n = 2
+    vec = gym.make_vec(env_id, num_envs=n, frame_skip=frame_skip, autoreset_mode=AutoresetMode(mode))
+    singles = [gym.make(env_id, frame_skip=frame_skip) for _ in range(n)]
+    vec.reset(seed=3)
+    for i, e in enumerate(singles):
+        e.reset(seed=3 + i)
+    done = np.zeros(n, bool)
+    for _ in range(4):                                       # crosses an autoreset
+        actions = rng.uniform(-1, 1, (n,) + vec.single_action_space.shape).astype(np.float32)
+        _, _, vterm, vtrunc, vinfo = vec.step(actions)
+        keys = {k for k in vinfo if not k.startswith("_")} - {"final_obs"}
+        assert keys == {"distance", "revolutions", "diverged"}
+        for i, e in enumerate(singles):
+            if done[i] and mode == "NextStep":
+                e.reset()                                    # the vector env's lane restarts: no step
+                assert vinfo["distance"][i] == 0.0 and vinfo["revolutions"][i] == 0.0
+                continue
+            _, _, term, trunc, info = e.step(actions[i])
+            assert set(info) == keys
+            assert all(vinfo[k][i] == info[k] and vinfo["_" + k][i] for k in keys)
+            if (term or trunc) and mode == "SameStep":
+                e.reset()
+        done = vterm | vtrunc
+
 def test_rendering_and_video(tmp_path, rng):
     from devoevo_gym.rendering import record_gait, save_video
 

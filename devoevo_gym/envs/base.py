@@ -1,10 +1,18 @@
 """What every robot's environments share: morphology and seeding bookkeeping,
-input checks, divergence, the human viewer, and the closed-loop episode logic.
+input checks, divergence, the human viewer, and the episode logic of both
+kinds of env, written once for a batch of lanes (a single env is the one-lane case).
 
-A robot's closed-loop envs subclass :class:`ClosedLoopEnv` and
-:class:`ClosedLoopVectorEnv` and provide its timing (``dt``,
-``settle_steps``, ``episode_steps``, ``distance_unit``) and four hooks:
-``_settled_world``, ``_apply_commands``, ``_observe`` and ``_draw``.
+Gait envs (one ``step`` = one whole open-loop episode per lane) subclass
+:class:`GaitEnv` and :class:`GaitVectorEnv` and provide ``_run_episodes``
+(and, for the single env's frames, ``_draw`` and ``_rest_world``).
+
+Closed-loop envs (one ``step`` = ``frame_skip`` physics steps under held
+commands) subclass :class:`ClosedLoopEnv` and :class:`ClosedLoopVectorEnv`
+and provide the robot's timing (``dt``, ``settle_steps``, ``episode_steps``,
+``distance_unit``) and four hooks: ``_settled_world``, ``_apply_commands``,
+``_observe`` and ``_draw``.  Their ``info`` (``distance``, ``revolutions``,
+``diverged``) comes from one function, :meth:`_ClosedLoopRobot._info`, for
+single and vector envs alike.
 """
 
 from __future__ import annotations
@@ -102,12 +110,6 @@ class RobotEnv(gym.Env):
         super().reset(seed=seed)
         self.morphology = self._pending
 
-    def _gait_result(self, result):
-        """The step tuple of a one-step gait episode from a run's result arrays (one lane)."""
-        info = {k: (bool(v[0]) if v.dtype == bool else float(v[0])) for k, v in result.items() if k != "fitness"}
-        info["diverged"] = not info["finite"]
-        return self.morphology.as_array(), float(result["fitness"][0]), True, False, info
-
     def close(self):
         if self._viewer is not None:
             self._viewer.close()
@@ -162,22 +164,160 @@ class RobotVectorEnv(VectorEnv):
 
 
 # ---------------------------------------------------------------------------
-# Closed loop
+# Gaits: one step = one whole open-loop episode per lane
+# ---------------------------------------------------------------------------
+
+GAIT_INFO = ("distance", "revolutions", "rolled", "finite", "diverged")
+
+
+def gait_info(result: dict) -> dict:
+    """The ``info`` arrays of gait episodes from their result arrays (``_run_episodes``)."""
+    info = {k: result[k] for k in GAIT_INFO[:-1]}
+    info["diverged"] = ~result["finite"]
+    return info
+
+
+class _GaitRobot(ABC):
+    """The hook a robot gives its gait envs."""
+
+    @abstractmethod
+    def _run_episodes(self, morphologies, genotypes: np.ndarray, keys: np.ndarray, on_frame=None) -> dict:
+        """Simulate one whole gait episode per lane.
+
+        :param morphologies: one :class:`Morphology` per lane.
+        :param genotypes: (n, genes) float64, finite; the robot checks their range.
+        :param keys: (n,) uint64 motor-noise keys (a robot without motor noise ignores them).
+        :param on_frame: None, or called with the World at every rendered frame (one lane).
+        :returns: arrays (n,): ``fitness`` and those of :data:`GAIT_INFO` but ``diverged``.
+        """
+
+
+class GaitEnv(_GaitRobot, RobotEnv):
+    """One gait episode per ``step`` (the single gait envs): ``reset`` draws the
+    episode's motor-noise key, ``step(genotype)`` runs the whole episode and ends it."""
+
+    def _init_gait(self, morphology, motor_noise, render_mode, action_space, solver=None):
+        self._init_common(morphology, motor_noise, render_mode, solver)
+        self.observation_space = MORPHOLOGY_SPACE
+        self.action_space = action_space
+        self._key = None
+        self.episode_frames = []
+
+    @abstractmethod
+    def _draw(self, world: World) -> np.ndarray:
+        """An RGB frame of the World's only lane."""
+
+    @abstractmethod
+    def _rest_world(self) -> World:
+        """A World of the robot at its morphology, at rest (rendered before any episode)."""
+
+    def reset(self, *, seed=None, options=None):
+        self._start_episode(seed)
+        self._key = new_key(self.np_random)
+        self.episode_frames = []
+        return self.morphology.as_array(), {}
+
+    def step(self, action):
+        if self._key is None:
+            raise RuntimeError("call reset() before step()")
+        genotype = check_action_array(action, self.action_space.shape, type(self).__name__)
+        on_frame = None
+        if self.render_mode is not None:
+            self.episode_frames = []
+
+            def on_frame(world):
+                frame = self._draw(world)
+                self.episode_frames.append(frame)
+                if self._viewer is not None:
+                    self._viewer.show(frame)
+
+        result = self._run_episodes([self.morphology], genotype[None], np.array([self._key]), on_frame)
+        self._key = None    # one step per episode
+        info = {k: v[0].item() for k, v in gait_info(result).items()}
+        return self.morphology.as_array(), float(result["fitness"][0]), True, False, info
+
+    def render(self):
+        """The episode's last frame; before any, the robot at rest."""
+        if self.render_mode == "rgb_array":
+            if self.episode_frames:
+                return self.episode_frames[-1]
+            return self._draw(self._rest_world())
+        return None
+
+
+class GaitVectorEnv(_GaitRobot, RobotVectorEnv):
+    """N gait episodes per ``step``, simulated in one batched kernel call.
+
+    Every step is a whole episode, so every sub-env terminates at every step
+    and is reset in the same step (``AutoresetMode.SAME_STEP``): call
+    ``reset(seed=...)`` once, then ``step(genotypes)`` once per generation.
+    ``infos`` holds the arrays of :data:`GAIT_INFO` (with Gymnasium's ``_key``
+    masks) and ``final_obs``, the morphology each genotype was evaluated on.
+    Sub-env i of ``reset(seed=s)`` reproduces a single env reset with seed s+i.
+    """
+
+    def _init_gait(self, num_envs, morphology, motor_noise, render_mode, action_space, solver=None):
+        if render_mode is not None:
+            raise ValueError(f"{type(self).__name__} does not render; use the single env or "
+                             "devoevo_gym.rendering.record_gait for videos")
+        RobotVectorEnv.__init__(self, num_envs, morphology, motor_noise, solver)
+        self.render_mode = None
+        self.single_observation_space = MORPHOLOGY_SPACE
+        self.single_action_space = action_space
+        self.observation_space = batch_space(MORPHOLOGY_SPACE, self.num_envs)
+        self.action_space = batch_space(action_space, self.num_envs)
+        self._keys = None
+
+    def reset(self, *, seed=None, options=None):
+        self._seed(seed)
+        self._start_episodes()
+        return self._observations(), {}
+
+    def _start_episodes(self):
+        self.morphologies = list(self._pending)
+        self._keys = np.array([new_key(r) for r in self._rngs], dtype=np.uint64)
+
+    def step(self, actions):
+        if self._keys is None:
+            raise RuntimeError("call reset() before step()")
+        genotypes = check_action_array(actions, self.action_space.shape, type(self).__name__)
+        result = self._run_episodes(self.morphologies, genotypes, self._keys)
+        n = self.num_envs
+        infos = gait_info(result)
+        infos["final_obs"] = self._observations()
+        for k in list(infos):
+            infos["_" + k] = np.ones(n, dtype=bool)
+        self._start_episodes()
+        return (self._observations(), result["fitness"].astype(np.float64),
+                np.ones(n, dtype=bool), np.zeros(n, dtype=bool), infos)
+
+
+# ---------------------------------------------------------------------------
+# Closed loop: one step = frame_skip physics steps under held commands
 # ---------------------------------------------------------------------------
 
 class ClosedLoopState:
     """Per-lane episode bookkeeping of the closed-loop envs."""
 
+    FIELDS = ("elapsed", "x", "angle", "angular_velocity", "x0", "angle0")
+
     def __init__(self, world: World, steps: int):
         n = world.n_bodies
         self.elapsed = np.full(n, steps, dtype=np.int64)   # physics steps since the drop
-        self.x = world.centre()[0, :n].copy()
-        self.angle = world.track_angle[:n].copy()
+        self.x = world.centre()[0, :n].copy()              # the centre's x at the last measure
+        self.angle = world.track_angle[:n].copy()          # the body angle at the last measure
         self.angular_velocity = np.zeros(n)
+        self.x0, self.angle0 = self.x.copy(), self.angle.copy()    # ... at the start of the episode
+
+    def restart(self, lanes: np.ndarray, fresh: "ClosedLoopState") -> None:
+        """Lanes ``lanes`` start the episodes of ``fresh`` (one of its lanes each, in order)."""
+        for name in self.FIELDS:
+            getattr(self, name)[lanes] = getattr(fresh, name)
 
 
 class _ClosedLoopRobot(ABC):
-    """The hooks and timing a robot gives its closed-loop envs (documented in the module)."""
+    """The hooks and timing a robot gives its closed-loop envs (documented in the module),
+    and the episode logic of every lane, shared by the single and the vector env."""
 
     dt: float
     settle_steps: int
@@ -200,34 +340,84 @@ class _ClosedLoopRobot(ABC):
     def _draw(self, world: World, lane: int) -> np.ndarray:
         """An RGB frame of one lane."""
 
-    def _check_frame_skip(self, frame_skip):
+    def _init_robot(self, frame_skip, action_space, obs_size):
         if isinstance(frame_skip, bool) or not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
             raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
-        return int(frame_skip)
+        self.frame_skip = int(frame_skip)
+        self._obs_size = obs_size
+        self.world = None
+        return spaces.Box(-np.inf, np.inf, (obs_size,), np.float32), action_space
+
+    def _start_world(self, morphologies, rngs):
+        self.world = self._settled_world(morphologies, rngs)
+        self.state = ClosedLoopState(self.world, self.settle_steps)
+        return self._observe(self.world, self.state)
+
+    def _advance(self, commands: np.ndarray, resetting: np.ndarray):
+        """Hold ``commands`` (n, action size) and advance every lane but those ``resetting``.
+
+        Lanes advance min(frame_skip, remaining) steps; they differ only for a
+        lane's shorter last step.  Each lane is measured when it reaches its
+        count; a lane that ended keeps running, unobserved, until it is reset.
+
+        :returns: observations, rewards, terminated (diverged) and truncated, (n,) arrays;
+            the rows of the ``resetting`` lanes are zeros and False.
+        """
+        world, state = self.world, self.state
+        self._apply_commands(world, commands)
+        n = resetting.size
+        targets = np.where(resetting, 0, np.minimum(self.frame_skip, self.episode_steps - state.elapsed))
+        reward = np.zeros(n)
+        diverged = np.zeros(n, dtype=bool)
+        obs = np.zeros((n, self._obs_size), dtype=np.float32)
+        done = 0
+        for stop in np.unique(targets[targets > 0]):
+            world.run(int(stop) - done)
+            done = int(stop)
+            sel = np.flatnonzero(targets == stop)
+            bad = diverged_lanes(world)[sel]
+            x = world.centre()[0, sel]
+            angle = world.track_angle[sel]
+            reward[sel] = np.where(bad, DIVERGED_REWARD, (x - state.x[sel]) / self.distance_unit)
+            with np.errstate(invalid="ignore"):
+                state.angular_velocity[sel] = np.where(bad, 0.0, (angle - state.angle[sel]) / (stop * self.dt))
+            state.x[sel], state.angle[sel] = x, angle
+            state.elapsed[sel] += int(stop)
+            diverged[sel] = bad
+            obs[sel] = self._observe(world, state)[sel]
+        truncated = (state.elapsed >= self.episode_steps) & ~diverged & ~resetting
+        return obs, reward, diverged, truncated
+
+    def _info(self, diverged: np.ndarray) -> dict:
+        """The ``info`` arrays of every lane: ``distance`` (metres / distance_unit) and
+        ``revolutions`` since the start of its episode (0 where it diverged), ``diverged``."""
+        state = self.state
+        with np.errstate(invalid="ignore"):
+            distance = np.where(diverged, 0.0, (state.x - state.x0) / self.distance_unit)
+            revolutions = np.where(diverged, 0.0, (state.angle - state.angle0) / (2 * math.pi))
+        return {"distance": distance, "revolutions": revolutions, "diverged": diverged.copy()}
 
 
 class ClosedLoopEnv(_ClosedLoopRobot, RobotEnv):
     """One robot driven step by step: ``reset`` drops and settles it, each
     ``step`` holds the commands for ``frame_skip`` physics steps; the reward is
-    the centre's x progress during the step."""
+    the centre's x progress during the step.  The one-lane case of
+    :class:`ClosedLoopVectorEnv`'s logic, bit for bit."""
+
+    _NO_RESET = np.zeros(1, dtype=bool)
 
     def _init_closed_loop(self, morphology, frame_skip, motor_noise, render_mode, action_space, obs_size,
                           solver=None):
-        self.frame_skip = self._check_frame_skip(frame_skip)
+        self.observation_space, self.action_space = self._init_robot(frame_skip, action_space, obs_size)
         self.metadata = dict(self.metadata, render_fps=max(1, round(1 / (self.frame_skip * self.dt))))
         self._init_common(morphology, motor_noise, render_mode, solver)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (obs_size,), np.float32)
-        self.action_space = action_space
-        self.world = None
 
     def reset(self, *, seed=None, options=None):
         self._start_episode(seed)
-        self.world = self._settled_world([self.morphology], [self.np_random])
-        self.state = ClosedLoopState(self.world, self.settle_steps)
-        self._x0, self._angle0 = float(self.state.x[0]), float(self.state.angle[0])
+        obs = self._start_world([self.morphology], [self.np_random])
         if self.render_mode == "human":
             self.render()
-        return self._observe(self.world, self.state)[0], {}
+        return obs[0], {}
 
     def step(self, action):
         if self.world is None:
@@ -235,25 +425,11 @@ class ClosedLoopEnv(_ClosedLoopRobot, RobotEnv):
         if self.state.elapsed[0] >= self.episode_steps:
             raise RuntimeError("the episode is over: call reset()")
         command = check_action_array(action, self.action_space.shape, type(self).__name__)
-        world, state = self.world, self.state
-        self._apply_commands(world, command[None])
-        n_steps = min(self.frame_skip, self.episode_steps - int(state.elapsed[0]))
-        world.run(n_steps)
-        state.elapsed += n_steps
-        diverged = bool(diverged_lanes(world)[0])
-        x = world.centre()[0, 0]
-        angle = world.track_angle[0]
-        reward = DIVERGED_REWARD if diverged else float(x - state.x[0]) / self.distance_unit
-        state.angular_velocity[0] = 0.0 if diverged else (angle - state.angle[0]) / (n_steps * self.dt)
-        state.x[0], state.angle[0] = x, angle
-        truncated = bool(state.elapsed[0] >= self.episode_steps) and not diverged
-        obs = self._observe(world, state)[0]
-        info = {"distance": 0.0 if diverged else float(x - self._x0) / self.distance_unit,
-                "revolutions": 0.0 if diverged else float((angle - self._angle0) / (2 * math.pi)),
-                "diverged": diverged}
+        obs, reward, terminated, truncated = self._advance(command[None], self._NO_RESET)
+        info = {k: v[0].item() for k, v in self._info(terminated).items()}
         if self.render_mode == "human":
             self.render()
-        return obs, reward, diverged, truncated, info
+        return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 
     def render(self):
         """The current frame; before the first reset, the robot settled at its starting morphology."""
@@ -272,16 +448,17 @@ class ClosedLoopVectorEnv(_ClosedLoopRobot, RobotVectorEnv):
     """N closed-loop robots in one World: one kernel call per ``step``.
 
     Sub-env i of ``reset(seed=s)`` reproduces a single env reset with seed
-    s+i, bit for bit.  A sub-env that ends is reset (settled in a separate
-    batch, then copied into its lane) according to ``autoreset_mode``:
-    ``NEXT_STEP`` (Gymnasium's default; the next step resets it and ignores
-    its action) or ``SAME_STEP`` (reset at once; the last observation is in
-    ``infos["final_obs"]``, as Stable-Baselines3 expects).
+    s+i, bit for bit, ``info`` included.  A sub-env that ends is reset
+    (settled in a separate batch, then copied into its lane) according to
+    ``autoreset_mode``: ``NEXT_STEP`` (Gymnasium's default; the next step
+    resets it and ignores its action) or ``SAME_STEP`` (reset at once; the
+    last observation is in ``infos["final_obs"]``, as Stable-Baselines3
+    expects, and ``infos`` holds the ended episode's last ``info``).
     """
 
     def _init_closed_loop(self, num_envs, morphology, frame_skip, motor_noise, render_mode, autoreset_mode,
                           action_space, obs_size, solver=None):
-        self.frame_skip = self._check_frame_skip(frame_skip)
+        single_observation_space, action_space = self._init_robot(frame_skip, action_space, obs_size)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; use 'rgb_array'")
         autoreset_mode = AutoresetMode(autoreset_mode)
@@ -290,20 +467,18 @@ class ClosedLoopVectorEnv(_ClosedLoopRobot, RobotVectorEnv):
         RobotVectorEnv.__init__(self, num_envs, morphology, motor_noise, solver)
         self.metadata = dict(self.metadata, autoreset_mode=autoreset_mode)
         self.render_mode = render_mode
-        self.single_observation_space = spaces.Box(-np.inf, np.inf, (obs_size,), np.float32)
+        self.single_observation_space = single_observation_space
         self.single_action_space = action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(action_space, self.num_envs)
-        self.world = None
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
 
     def reset(self, *, seed=None, options=None):
         self._seed(seed)
         self.morphologies = list(self._pending)
-        self.world = self._settled_world(self.morphologies, self._rngs)
-        self.state = ClosedLoopState(self.world, self.settle_steps)
+        obs = self._start_world(self.morphologies, self._rngs)
         self._autoreset[:] = False
-        return self._observe(self.world, self.state), {}
+        return obs, {}
 
     def _restart(self, lanes, obs) -> None:
         """Start new episodes in ``lanes`` (settled in a batch of their own); fill their obs rows."""
@@ -312,49 +487,22 @@ class ClosedLoopVectorEnv(_ClosedLoopRobot, RobotVectorEnv):
         fresh = self._settled_world([self.morphologies[i] for i in lanes], [self._rngs[i] for i in lanes])
         self.world.copy_lanes(fresh, np.arange(lanes.size), lanes)
         st = ClosedLoopState(fresh, self.settle_steps)
-        state = self.state
-        state.elapsed[lanes], state.x[lanes], state.angle[lanes] = st.elapsed, st.x, st.angle
-        state.angular_velocity[lanes] = 0.0
+        self.state.restart(lanes, st)
         obs[lanes] = self._observe(fresh, st)
 
     def step(self, actions):
         if self.world is None:
             raise RuntimeError("call reset() before step()")
         commands = check_action_array(actions, self.action_space.shape, type(self).__name__)
-        n = self.num_envs
-        world, state = self.world, self.state
         resetting = self._autoreset.copy()          # NEXT_STEP: lanes that ended last step
-        self._apply_commands(world, commands)
-
-        # Lanes advance min(frame_skip, remaining) steps; they differ only for
-        # a lane's shorter last step.  Each lane is measured when it reaches
-        # its count; a lane that ended keeps running, unobserved, until reset.
-        targets = np.where(resetting, 0, np.minimum(self.frame_skip, self.episode_steps - state.elapsed))
-        reward = np.zeros(n)
-        diverged = np.zeros(n, dtype=bool)
-        obs = np.zeros((n,) + self.single_observation_space.shape, dtype=np.float32)
-        done = 0
-        for stop in np.unique(targets[targets > 0]):
-            world.run(int(stop) - done)
-            done = int(stop)
-            sel = np.flatnonzero(targets == stop)
-            bad = diverged_lanes(world)[sel]
-            x = world.centre()[0, sel]
-            angle = world.track_angle[sel]
-            reward[sel] = np.where(bad, DIVERGED_REWARD, (x - state.x[sel]) / self.distance_unit)
-            with np.errstate(invalid="ignore"):
-                state.angular_velocity[sel] = np.where(bad, 0.0, (angle - state.angle[sel]) / (stop * self.dt))
-            state.x[sel], state.angle[sel] = x, angle
-            state.elapsed[sel] += int(stop)
-            diverged[sel] = bad
-            obs[sel] = self._observe(world, state)[sel]
+        obs, reward, terminated, truncated = self._advance(commands, resetting)
         if resetting.any():
             # new episodes start from their settled state; their action is ignored
             self._restart(np.flatnonzero(resetting), obs)
-        terminated = diverged
-        truncated = (state.elapsed >= self.episode_steps) & ~diverged & ~resetting
+        infos = self._info(terminated)
+        for k in list(infos):
+            infos["_" + k] = np.ones(self.num_envs, dtype=bool)
         ended = terminated | truncated
-        infos = {"diverged": diverged, "_diverged": np.ones(n, dtype=bool)}
         if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP:
             if ended.any():
                 infos["final_obs"] = obs.copy()

@@ -10,11 +10,10 @@ from functools import lru_cache
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
-from gymnasium.vector.utils import batch_space
 
 from devoevo_gym import rendering
-from devoevo_gym.envs.base import (DIVERGED_REWARD, MORPHOLOGY_SPACE, ClosedLoopEnv, ClosedLoopVectorEnv,
-                                   RobotEnv, RobotVectorEnv, check_action_array, diverged_lanes, new_key)
+from devoevo_gym.envs.base import (DIVERGED_REWARD, ClosedLoopEnv, ClosedLoopVectorEnv, GaitEnv, GaitVectorEnv,
+                                   diverged_lanes, new_key)
 from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import World
 from devoevo_gym.robots import starfish as sf
@@ -146,7 +145,27 @@ def draw_starfish(world: World, lane: int = 0, width: int = 640, height: int = 4
     return rendering.draw_springs_2d(pos, sf.SPRINGS, colours, widths, centre, width=width, height=height)
 
 
-class StarfishGaitEnv(RobotEnv):
+class _StarfishGait:
+    """The starfish's hooks for the gait envs (see envs.base)."""
+
+    def _init_starfish_gait(self, episode_time, growth_start_size):
+        self.steps = episode_steps(episode_time)
+        self.growth_start_size = _check_growth(growth_start_size)
+
+    def _run_episodes(self, morphologies, genotypes, keys, on_frame=None) -> dict:
+        genotypes = sf.check_genotypes(genotypes)
+        world, growth = _gait_world(morphologies, keys, sf.MOTOR_NOISE_STD * self.motor_noise,
+                                    self.growth_start_size, self.solver)
+        return run_gaits(world, genotypes, on_frame, self.steps, growth)
+
+    def _draw(self, world: World) -> np.ndarray:
+        return draw_starfish(world)
+
+    def _rest_world(self) -> World:
+        return make_world([self.morphology], [0], 0.0, self.solver)
+
+
+class StarfishGaitEnv(_StarfishGait, GaitEnv):
     """The paper's task: one step evaluates a whole 60 s open-loop gait.
 
     ## Description
@@ -214,106 +233,24 @@ class StarfishGaitEnv(RobotEnv):
 
     def __init__(self, morphology=None, motor_noise: bool = True, episode_time: float = sf.EPISODE_TIME,
                  growth_start_size=None, render_mode=None, solver=None):
-        self.steps = episode_steps(episode_time)
-        self.growth_start_size = _check_growth(growth_start_size)
-        self._init_common(morphology, motor_noise, render_mode, solver)
-        self.observation_space = MORPHOLOGY_SPACE
-        self.action_space = GENOTYPE_SPACE
-        self._key = None
-        self.episode_frames = []
-
-    def reset(self, *, seed=None, options=None):
-        self._start_episode(seed)
-        self._key = new_key(self.np_random)
-        self.episode_frames = []
-        return self.morphology.as_array(), {}
-
-    def step(self, action):
-        if self._key is None:
-            raise RuntimeError("call reset() before step()")
-        genotype = check_action_array(action, GENOTYPE_SPACE.shape, "StarfishGait")
-        genotype = sf.check_genotypes(genotype)
-        world, growth = _gait_world([self.morphology], [self._key], sf.MOTOR_NOISE_STD * self.motor_noise,
-                                    self.growth_start_size, self.solver)
-        on_frame = None
-        if self.render_mode is not None:
-            self.episode_frames = []
-
-            def on_frame(w):
-                frame = draw_starfish(w)
-                self.episode_frames.append(frame)
-                if self._viewer is not None:
-                    self._viewer.show(frame)
-
-        result = run_gaits(world, genotype, on_frame, self.steps, growth)
-        self._key = None    # one step per episode
-        return self._gait_result(result)
-
-    def render(self):
-        if self.render_mode == "rgb_array":
-            if self.episode_frames:
-                return self.episode_frames[-1]
-            world = make_world([self.morphology], [0], 0.0, self.solver)
-            return draw_starfish(world)
-        return None
+        self._init_starfish_gait(episode_time, growth_start_size)
+        self._init_gait(morphology, motor_noise, render_mode, GENOTYPE_SPACE, solver)
 
 
-class StarfishGaitVectorEnv(RobotVectorEnv):
-    """N open-loop gait episodes per ``step``, simulated in one batched kernel call.
-
-    Every step is a whole episode, so every sub-env terminates at every step
-    and is reset in the same step (``AutoresetMode.SAME_STEP``): call
-    ``reset(seed=...)`` once, then ``step(genotypes)`` once per generation.
-    ``infos`` holds arrays ``distance``, ``revolutions``, ``rolled``,
-    ``finite``, ``diverged`` (with Gymnasium's ``_key`` masks) and
-    ``final_obs``, the morphology each genotype was evaluated on.
-    Sub-env i of ``reset(seed=s)`` reproduces a single env reset with seed s+i.
+class StarfishGaitVectorEnv(_StarfishGait, GaitVectorEnv):
+    """N starfish gait episodes per ``step`` in one batched kernel call (same-step
+    autoreset, ``infos`` arrays with ``final_obs``: see
+    :class:`devoevo_gym.envs.base.GaitVectorEnv`).  Sub-env i of ``reset(seed=s)``
+    reproduces a single :class:`StarfishGaitEnv` reset with seed s+i.  The kwargs
+    are :class:`StarfishGaitEnv`'s, without rendering.
     """
 
     metadata = {"render_modes": [], "render_fps": RENDER_FPS, "autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, num_envs: int = 1, morphology=None, motor_noise: bool = True,
                  episode_time: float = sf.EPISODE_TIME, growth_start_size=None, render_mode=None, solver=None):
-        if render_mode is not None:
-            raise ValueError("StarfishGaitVectorEnv does not render; use the single env or "
-                             "devoevo_gym.rendering.record_gait for videos")
-        super().__init__(num_envs, morphology, motor_noise, solver)
-        self.steps = episode_steps(episode_time)
-        self.growth_start_size = _check_growth(growth_start_size)
-        self.render_mode = None
-        self.single_observation_space = MORPHOLOGY_SPACE
-        self.single_action_space = GENOTYPE_SPACE
-        self.observation_space = batch_space(MORPHOLOGY_SPACE, self.num_envs)
-        self.action_space = batch_space(GENOTYPE_SPACE, self.num_envs)
-        self._keys = None
-
-    def reset(self, *, seed=None, options=None):
-        self._seed(seed)
-        self._start_episodes()
-        return self._observations(), {}
-
-    def _start_episodes(self):
-        self.morphologies = list(self._pending)
-        self._keys = np.array([new_key(r) for r in self._rngs], dtype=np.uint64)
-
-    def step(self, actions):
-        if self._keys is None:
-            raise RuntimeError("call reset() before step()")
-        genotypes = check_action_array(actions, self.action_space.shape, "StarfishGait vector env")
-        genotypes = sf.check_genotypes(genotypes)
-        world, growth = _gait_world(self.morphologies, self._keys, sf.MOTOR_NOISE_STD * self.motor_noise,
-                                    self.growth_start_size, self.solver)
-        result = run_gaits(world, genotypes, steps=self.steps, growth=growth)
-        final_obs = self._observations()
-        n = self.num_envs
-        infos = {k: result[k] for k in ("distance", "revolutions", "rolled", "finite")}
-        infos["diverged"] = ~result["finite"]
-        infos["final_obs"] = final_obs
-        for k in list(infos):
-            infos["_" + k] = np.ones(n, dtype=bool)
-        self._start_episodes()
-        return (self._observations(), result["fitness"].astype(np.float64),
-                np.ones(n, dtype=bool), np.zeros(n, dtype=bool), infos)
+        self._init_starfish_gait(episode_time, growth_start_size)
+        self._init_gait(num_envs, morphology, motor_noise, render_mode, GENOTYPE_SPACE, solver)
 
 
 # ---------------------------------------------------------------------------
@@ -412,7 +349,8 @@ class StarfishEnv(_StarfishClosedLoop, ClosedLoopEnv):
 
     ## Vectorized environment
     :class:`StarfishVectorEnv` (``gym.make_vec``): all sub-envs in one kernel
-    call per step, next-step autoreset.
+    call per step, next-step (default) or same-step autoreset; ``infos`` holds
+    the same keys as arrays.
 
     ## Version History
     * v0: initial version.
@@ -434,6 +372,7 @@ class StarfishVectorEnv(_StarfishClosedLoop, ClosedLoopVectorEnv):
     ``autoreset_mode``: ``NEXT_STEP`` (Gymnasium's default; the next step
     resets it and ignores its action) or ``SAME_STEP`` (reset at once; the
     last observation is in ``infos["final_obs"]``, as Stable-Baselines3 expects).
+    ``infos`` holds ``distance``, ``revolutions`` and ``diverged`` arrays, as the single env's ``info``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS,

@@ -6,11 +6,10 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
-from gymnasium.vector.utils import batch_space
 
 from devoevo_gym import rendering
-from devoevo_gym.envs.base import (DIVERGED_REWARD, MORPHOLOGY_SPACE, ClosedLoopEnv, ClosedLoopVectorEnv,
-                                   RobotEnv, RobotVectorEnv, check_action_array, diverged_lanes)
+from devoevo_gym.envs.base import (DIVERGED_REWARD, ClosedLoopEnv, ClosedLoopVectorEnv, GaitEnv, GaitVectorEnv,
+                                   diverged_lanes)
 from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import World
 from devoevo_gym.robots import voxel as vx
@@ -20,6 +19,7 @@ PRENATAL_STEPS = round(vx.PRENATAL_TIME / vx.DT)   # the voxels grow from nomina
 EPISODE_STEPS = round(vx.EPISODE_TIME / vx.DT)
 GROWTH_STEPS = round(0.01 / vx.DT)      # evo-devo: sizes and phases updated every 10 ms
 FRAME_STEPS = round(0.05 / vx.DT)       # a rendered frame every 50 ms (20 fps)
+N_VOXELS = int(np.prod(vx.LATTICE))
 
 
 def make_world(morphologies, start_sizes, solver=None) -> World:
@@ -125,7 +125,34 @@ def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> dict:
             "rolled": np.abs(revolutions) >= 2.0, "finite": finite}
 
 
-class VoxelGaitEnv(RobotEnv):
+class _VoxelGait:
+    """The voxel robot's hooks for the gait envs (see envs.base); no motor noise."""
+
+    def _init_voxel_gait(self, encoding):
+        self.genes = vx.n_genes(encoding)
+        self.encoding = encoding
+        return spaces.Box(0.0, 1.0, (self.genes,), np.float32)
+
+    def _run_episodes(self, morphologies, genotypes, keys, on_frame=None) -> dict:
+        genes = vx.decode(genotypes, self.encoding)
+        on_chunk = None
+        if on_frame is not None:
+            def on_chunk(world):
+                if (world.step - SETTLE_STEPS) % FRAME_STEPS == 0:
+                    on_frame(world)
+
+        return run_voxel_gaits(make_world(morphologies, genes["size_start"], self.solver), genes, on_chunk)
+
+    def _draw(self, world: World) -> np.ndarray:
+        return draw_voxel_robot(world)
+
+    def _rest_world(self) -> World:
+        world = make_world([self.morphology], [np.ones(N_VOXELS)], self.solver)
+        _set_voxels(world, np.ones((1, N_VOXELS)), np.zeros((1, N_VOXELS)))
+        return world
+
+
+class VoxelGaitEnv(_VoxelGait, GaitEnv):
     """The voxel robot of Kriegman et al. 2018: one step evaluates a whole 10.5 s gait.
 
     ## Description
@@ -166,6 +193,12 @@ class VoxelGaitEnv(RobotEnv):
     |------------|---------|-------------------------------------------|
     | encoding   | "evo"   | "evo" or "evo-devo"                       |
     | morphology | adult   | coefficients; the paper's devo-evo develops ``mass`` |
+    | render_mode | None   | "rgb_array" or "human"                    |
+    | solver     | "converged" | or "paper" (one 2 ms step of 5 sweeps) |
+
+    ## Vectorized environment
+    ``gym.make_vec("DevoEvo/VoxelGait-v0", num_envs=N)``: :class:`VoxelGaitVectorEnv`,
+    the N robots in one kernel call per step, each lane the result of the single env.
 
     ## Version History
     * v0: initial version.
@@ -174,95 +207,24 @@ class VoxelGaitEnv(RobotEnv):
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": round(1 / (FRAME_STEPS * vx.DT))}
 
     def __init__(self, encoding: str = "evo", morphology=None, render_mode=None, solver=None):
-        self.genes = vx.n_genes(encoding)
-        self.encoding = encoding
-        self._init_common(morphology, False, render_mode, solver)
-        self.observation_space = MORPHOLOGY_SPACE
-        self.action_space = spaces.Box(0.0, 1.0, (self.genes,), np.float32)
-        self._ready = False
-        self.episode_frames = []
-
-    def reset(self, *, seed=None, options=None):
-        self._start_episode(seed)
-        self._ready = True
-        return self.morphology.as_array(), {}
-
-    def step(self, action):
-        if not self._ready:
-            raise RuntimeError("call reset() before step()")
-        genes = vx.decode(check_action_array(action, self.action_space.shape, "VoxelGait"), self.encoding)
-        world = make_world([self.morphology], genes["size_start"], self.solver)
-        on_chunk = None
-        if self.render_mode is not None:
-            self.episode_frames = []
-
-            def on_chunk(w):
-                if (w.step - SETTLE_STEPS) % FRAME_STEPS == 0:
-                    frame = draw_voxel_robot(w)
-                    self.episode_frames.append(frame)
-                    if self._viewer is not None:
-                        self._viewer.show(frame)
-
-        result = run_voxel_gaits(world, genes, on_chunk)
-        self._ready = False
-        return self._gait_result(result)
-
-    def render(self):
-        if self.render_mode == "rgb_array":
-            if self.episode_frames:
-                return self.episode_frames[-1]
-            n = int(np.prod(vx.LATTICE))
-            world = make_world([self.morphology], [np.ones(n)], self.solver)
-            _set_voxels(world, np.ones((1, n)), np.zeros((1, n)))
-            return draw_voxel_robot(world)
-        return None
+        self._init_gait(morphology, False, render_mode, self._init_voxel_gait(encoding), solver)
 
 
-class VoxelGaitVectorEnv(RobotVectorEnv):
-    """N voxel gait episodes per ``step`` in one batched kernel call (same-step autoreset)."""
+class VoxelGaitVectorEnv(_VoxelGait, GaitVectorEnv):
+    """N voxel gait episodes per ``step`` in one batched kernel call (same-step autoreset;
+    see :class:`devoevo_gym.envs.base.GaitVectorEnv`).  The kwargs are :class:`VoxelGaitEnv`'s,
+    without rendering."""
 
     metadata = {"render_modes": [], "render_fps": 20, "autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, num_envs: int = 1, encoding: str = "evo", morphology=None, render_mode=None, solver=None):
-        if render_mode is not None:
-            raise ValueError("VoxelGaitVectorEnv does not render")
-        super().__init__(num_envs, morphology, False, solver)
-        self.encoding = encoding
-        self.render_mode = None
-        self.single_observation_space = MORPHOLOGY_SPACE
-        self.single_action_space = spaces.Box(0.0, 1.0, (vx.n_genes(encoding),), np.float32)
-        self.observation_space = batch_space(MORPHOLOGY_SPACE, self.num_envs)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._ready = False
-
-    def reset(self, *, seed=None, options=None):
-        self._seed(seed)
-        self.morphologies = list(self._pending)
-        self._ready = True
-        return self._observations(), {}
-
-    def step(self, actions):
-        if not self._ready:
-            raise RuntimeError("call reset() before step()")
-        genes = vx.decode(check_action_array(actions, self.action_space.shape, "VoxelGait vector env"),
-                          self.encoding)
-        result = run_voxel_gaits(make_world(self.morphologies, genes["size_start"], self.solver), genes)
-        n = self.num_envs
-        infos = {k: result[k] for k in ("distance", "revolutions", "rolled", "finite")}
-        infos["diverged"] = ~result["finite"]
-        infos["final_obs"] = self._observations()
-        for k in list(infos):
-            infos["_" + k] = np.ones(n, dtype=bool)
-        self.morphologies = list(self._pending)
-        return (self._observations(), result["fitness"].astype(np.float64),
-                np.ones(n, dtype=bool), np.zeros(n, dtype=bool), infos)
+        self._init_gait(num_envs, morphology, False, render_mode, self._init_voxel_gait(encoding), solver)
 
 
 # ---------------------------------------------------------------------------
 # Closed loop
 # ---------------------------------------------------------------------------
 
-N_VOXELS = int(np.prod(vx.LATTICE))
 VOXEL_COMMAND_SPACE = spaces.Box(-1.0, 1.0, (N_VOXELS,), np.float32)
 VOXEL_OBS_SIZE = 6 * N_VOXELS + 4
 
@@ -347,7 +309,8 @@ class VoxelEnv(_VoxelClosedLoop, ClosedLoopEnv):
 
     ## Vectorized environment
     :class:`VoxelVectorEnv` (``gym.make_vec``): all sub-envs in one kernel
-    call per step, next-step (default) or same-step autoreset.
+    call per step, next-step (default) or same-step autoreset; ``infos`` holds
+    the same keys as arrays.
 
     ## Version History
     * v0: initial version.
