@@ -21,8 +21,9 @@ import gymnasium as gym
 from agents import records
 from agents.plugins import resolve_env_id
 from agents.runner import RunConfig, resolve_optimizer, run_state
-from devoevo_gym.physics import DEFAULT_SOLVER
 from devoevo_gym.development import parse_schedule
+from devoevo_gym.physics import DEFAULT_SOLVER
+from devoevo_gym.registry import robot_of
 
 EVO_DEVO_REEVALUATION = 50      # the paper's evo-devo: its last 50 generations again on the adult robot
 DEFAULT_ENV = "DevoEvo/StarfishGait-v0"
@@ -55,24 +56,15 @@ def run_dir_name(seed: int) -> str:
     return f"seed_{seed:04d}"
 
 
-def gene_groups(env_id: str, encoding=None):
-    """The env's groups of genes that belong together (one per voxel for the voxel robot), or None."""
-    if "Voxel" in env_id:
-        from devoevo_gym.robots import voxel
-
-        return voxel.rate_groups(encoding or "evo")
-    return None
-
-
 def optimizer_options(optimizer: str, population=None, env_id: str = DEFAULT_ENV, encoding=None,
                       optimizer_kwargs=None) -> dict:
     """The optimiser's constructor arguments: ``optimizer_kwargs``, what the optimiser makes of
     ``population`` (its own :meth:`~agents.base.Optimizer.parse_population`; None: its default),
-    and the env's gene groups if the optimiser takes them."""
+    and the env's gene groups (:mod:`devoevo_gym.registry`) if the optimiser takes them."""
     cls = resolve_optimizer(optimizer)
     kwargs = dict(optimizer_kwargs or {})
     kwargs.update(cls.parse_population(population))
-    groups = gene_groups(env_id, encoding)
+    groups = robot_of(env_id).gene_groups(encoding)
     if groups is not None and cls.gene_groups_parameter:
         kwargs[cls.gene_groups_parameter] = groups
     return kwargs
@@ -230,7 +222,7 @@ def report(paths, out) -> Path:
     if not dirs:
         raise ValueError("no runs under " + ", ".join(map(str, paths)))
     configs = _run_configs(dirs)
-    if any("Voxel" in c["env_id"] for c in configs):
+    if any(robot_of(c["env_id"]).report == "voxel" for c in configs):
         # Kriegman et al.'s conventions: medians, bootstrapped CIs, shuffling/rolling split
         development = max(parse_schedule(c["schedule"]).length for c in configs)
         return analysis.voxel_report(dirs, out, development_end=development or None)
@@ -241,7 +233,7 @@ def replay(run_dir, video, generation=None, seed: int = 0) -> dict:
     """Film a run's best member of a generation (default: its last generation).
 
     Returns the generation, member, recorded fitness, the replay's ``info``, the
-    unit and whether the replay is exact (the voxel robot has no motor noise).
+    unit and whether the replay is exact (a robot without motor noise, as the voxel robot).
     """
     import numpy as np
 
@@ -261,6 +253,6 @@ def replay(run_dir, video, generation=None, seed: int = 0) -> dict:
     morphology = Morphology(best["size"], best["stiffness"], best["mass"], best["gravity"])
     info = record_gait(np.asarray(best.genotype, dtype=np.float32), video, morphology=morphology,
                        seed=seed, env_id=resolve_env_id(config.env_id), **config.env_options)
-    voxel = "Voxel" in config.env_id
+    robot = robot_of(config.env_id)
     return {"generation": generation, "member": int(best.member), "fitness": float(best.fitness), "info": info,
-            "unit": "body lengths" if voxel else "m", "exact": voxel, "video": video}
+            "unit": robot.distance_unit, "exact": not robot.motor_noise, "video": video}

@@ -31,6 +31,17 @@ def test_make_vec_uses_the_batched_entry_point():
     assert isinstance(gym.make_vec(CLOSED, num_envs=3), StarfishVectorEnv)
 
 
+
+def test_every_env_is_in_the_registry_with_its_robot():
+    from devoevo_gym.registry import ENVS, GENERIC, STARFISH, VOXEL, robot_of
+    from devoevo_gym.robots import voxel
+
+    assert {i for i in gym.registry if i.startswith("DevoEvo/")} == set(ENVS)
+    assert robot_of(GAIT) is robot_of(CLOSED) is STARFISH and STARFISH.gene_groups() is None
+    assert robot_of("DevoEvo/VoxelGait-v0") is VOXEL and VOXEL.distance_unit == "body lengths"
+    assert VOXEL.gene_groups() == voxel.rate_groups() and VOXEL.gene_groups("evo-devo") == voxel.rate_groups("evo-devo")
+    assert robot_of("my_envs:MyVoxelGait-v0") is GENERIC             # not guessed from the spelling
+
 def single_fitness(genotype, seed, morphology=None):
     env = gym.make(GAIT)
     if morphology is not None:
