@@ -23,7 +23,7 @@ from pathlib import Path
 
 from agents import experiment
 from agents.records import RunFolderError
-from devoevo_gym.development import parse_schedule
+from devoevo_gym.development import parse_generational
 
 
 class _Parser(argparse.ArgumentParser):
@@ -111,7 +111,7 @@ def cmd_rl_train(args) -> int:
     sb3 = _rl()
     if args.algo not in sb3.ALGORITHMS:
         raise ValueError(f"unknown algorithm {args.algo!r}; use one of {sb3.ALGORITHMS}")
-    parse_schedule(args.schedule)
+    parse_generational(args.schedule, "an RL curriculum")
     out = sb3.train(args.out, algo=args.algo, env_id=args.env, timesteps=int(args.timesteps),
                     num_envs=args.num_envs, schedule=args.schedule, steps_per_generation=args.generation_steps,
                     seed=args.seed, frame_skip=args.frame_skip, verbose=0 if args.quiet else 1)

@@ -25,7 +25,6 @@ from devoevo_gym.development import parse_schedule
 from devoevo_gym.physics import DEFAULT_SOLVER
 from devoevo_gym.registry import robot_of
 
-EVO_DEVO_REEVALUATION = 50      # the paper's evo-devo: its last 50 generations again on the adult robot
 DEFAULT_ENV = "DevoEvo/StarfishGait-v0"
 
 
@@ -85,9 +84,9 @@ def condition_tasks(out, schedule, generations, seeds, population=None, optimize
     :param population: the optimiser's ``--population`` text (mu-lambda ``5+15``, afpo ``30``,
         cma ``20``); None for the optimiser's default.
     :param solver: the physics solver (default ``"converged"``; ``"paper"`` for the literal setting).
-    :param schedule: a schedule string, or ``evo-devo:SIZE`` for the paper's evo-devo
-        (growth within episodes, none across generations, the last 50 generations
-        re-evaluated on the adult robot).
+    :param schedule: a schedule (:mod:`devoevo_gym.development`) or its string, ``evo-devo:SIZE``
+        for the paper's evo-devo included (growth within episodes, none across generations,
+        the last 50 generations re-evaluated on the adult robot: see :class:`RunConfig`).
     """
     out = Path(out)
     _check_env(env_id)
@@ -96,20 +95,9 @@ def condition_tasks(out, schedule, generations, seeds, population=None, optimize
     env_kwargs = {} if episode_time is None else {"episode_time": float(episode_time)}
     if encoding is not None:
         env_kwargs["encoding"] = encoding
-    reevaluation = 0
-    if str(schedule).startswith("evo-devo:"):
-        text = str(schedule)[len("evo-devo:"):]
-        try:
-            env_kwargs["growth_start_size"] = float(text)
-        except ValueError:
-            raise ValueError(f"evo-devo takes a start size, e.g. evo-devo:0.5, got {schedule!r}") from None
-        if not env_kwargs["growth_start_size"] > 0:
-            raise ValueError(f"evo-devo start size must be > 0, got {schedule!r}")
-        schedule, reevaluation = "adult", min(EVO_DEVO_REEVALUATION, generations)
     return [(RunConfig(seed=s, generations=generations, schedule=schedule, optimizer=optimizer,
                        optimizer_kwargs=kwargs, checkpoint_every=checkpoint_every, condition=name,
-                       env_id=env_id, env_kwargs=env_kwargs, adult_reevaluation=reevaluation,
-                       solver=solver or DEFAULT_SOLVER),
+                       env_id=env_id, env_kwargs=env_kwargs, solver=solver or DEFAULT_SOLVER),
              out / run_dir_name(s)) for s in seeds]
 
 

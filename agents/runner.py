@@ -35,7 +35,7 @@ import devoevo_gym
 from agents import records
 from agents.base import Optimizer
 from agents.plugins import load_attribute, resolve_env_id
-from devoevo_gym.development import parse_schedule
+from devoevo_gym.development import EPISODE_KWARGS, parse_schedule
 from devoevo_gym.physics import DEFAULT_SOLVER, Solver
 from devoevo_gym.wrappers import MorphologyScheduleVector
 
@@ -73,7 +73,11 @@ class RunConfig:
 
     :param seed: the run's seed (paired across conditions).
     :param generations: generations to run.
-    :param schedule: developmental schedule, compact string form.
+    :param schedule: developmental schedule, compact string form (or a
+        :class:`~devoevo_gym.development.Schedule`).  One that develops within
+        episodes (``evo-devo:0.5``) is stored as its three parts: the schedule
+        across generations (``adult``), its env kwargs added to ``env_kwargs``
+        and, unless given, its ``adult_reevaluation`` (at most ``generations``).
     :param optimizer: built-in name, ``module:Class`` or ``path/to/file.py:Class``.
     :param optimizer_kwargs: passed to the optimiser (e.g. ``{"mu": 5, "lam": 15}``).
     :param env_id: a gait environment (one step = one episode per member); ``module:ID`` or
@@ -110,7 +114,12 @@ class RunConfig:
         if not isinstance(self.checkpoint_every, (int, np.integer)) or self.checkpoint_every < 1:
             raise ValueError(f"checkpoint_every must be an integer >= 1, got {self.checkpoint_every!r}")
         self.seed, self.generations, self.checkpoint_every = int(self.seed), int(self.generations), int(self.checkpoint_every)
-        self.schedule = parse_schedule(self.schedule).spec       # canonical form; raises on bad input
+        schedule = parse_schedule(self.schedule)                 # raises on bad input
+        self.schedule = schedule.across_generations.spec         # canonical form
+        if schedule.env_kwargs:
+            self.env_kwargs = {**self.env_kwargs, **schedule.env_kwargs}
+        if schedule.adult_reevaluation and not self.adult_reevaluation:
+            self.adult_reevaluation = min(schedule.adult_reevaluation, self.generations)
         if not isinstance(self.adult_reevaluation, (int, np.integer)) or self.adult_reevaluation < 0:
             raise ValueError(f"adult_reevaluation must be an integer >= 0, got {self.adult_reevaluation!r}")
         resolve_optimizer(self.optimizer)
@@ -253,7 +262,7 @@ def _run_locked(config: RunConfig, run_dir: Path, on_generation) -> Path:
 def _reevaluate_on_adult(config: RunConfig, run_dir: Path) -> None:
     """Evaluate the last generations' members again on the adult robot, no growth."""
     adult = dataclasses.replace(config, schedule="adult",
-                                env_kwargs={k: v for k, v in config.env_kwargs.items() if k != "growth_start_size"})
+                                env_kwargs={k: v for k, v in config.env_kwargs.items() if k not in EPISODE_KWARGS})
     evaluator = Evaluator(adult)
     frame = records.load_records(run_dir)
     first = int(frame.generation.max()) - config.adult_reevaluation + 1     # a run may have stopped early

@@ -24,6 +24,16 @@ Compact strings (command line, configs) parse with :func:`parse_schedule`:
 ``linear-size:0.5`` ... ``linear-gravity:0.125`` (:class:`Linear`), each
 optionally with ``@LENGTH`` (default 2000), joined with ``+`` to compose:
 ``size:0.5@2000+mass:0.125@1000``.  Size follows the same path either way.
+
+The paper's evo-devo (its Figure 8) develops within each episode instead:
+``EvoDevo(0.5)``, ``evo-devo:0.5``, is adult at every generation
+(:attr:`Schedule.across_generations`), grows the robot in every episode
+through the env's kwargs (:attr:`Schedule.env_kwargs`: the starfish gait
+env's ``growth_start_size``, size 0.5 until 10 s, adult at 40 s) and has a
+run's last 50 generations evaluated again on the adult robot
+(:attr:`Schedule.adult_reevaluation`).  The runner's ``RunConfig`` applies the
+three; a wrapper, which only changes the morphology between episodes, takes
+:func:`parse_generational`.
 """
 
 from __future__ import annotations
@@ -44,6 +54,10 @@ CHARACTERISTICS = ("size", "stiffness", "mass", "gravity")
 EXPONENTS = {"size": 1, "stiffness": 2, "mass": 3, "gravity": 3}
 LINEAR_PREFIX = "linear-"
 DEFAULT_LENGTH = 2000
+EVO_DEVO = "evo-devo"
+EVO_DEVO_REEVALUATION = 50      # the paper's evo-devo: its last 50 generations again on the adult robot
+#: The env kwargs through which a schedule develops within episodes (none on the adult robot).
+EPISODE_KWARGS = ("growth_start_size",)
 
 
 class Schedule(abc.ABC):
@@ -65,6 +79,22 @@ class Schedule(abc.ABC):
     @abc.abstractmethod
     def length(self) -> int:
         """Last generation of development (0: adult throughout)."""
+
+    @property
+    def across_generations(self) -> "Schedule":
+        """What changes the morphology from generation to generation: the schedule itself,
+        but for one that develops within episodes (:class:`EvoDevo`: adult)."""
+        return self
+
+    @property
+    def env_kwargs(self) -> dict:
+        """The env's kwargs of development within each episode (none: ``{}``)."""
+        return {}
+
+    @property
+    def adult_reevaluation(self) -> int:
+        """How many last generations of a run to evaluate again on the adult robot (0: none)."""
+        return 0
 
     def __str__(self):
         return self.spec
@@ -218,6 +248,49 @@ class MuscleModel(Schedule):
         return f"muscle:{_fmt(self.start_size)}@{self.length}"
 
 
+@dataclass(frozen=True, eq=False)
+class EvoDevo(Schedule):
+    """The paper's evo-devo (its Figure 8): development within each episode, none across generations.
+
+    In every episode the robot grows from size ``start_size`` (until 10 s) to
+    the adult (at 40 s): the starfish gait env's ``growth_start_size``.  Every
+    generation is adult, and the last 50 generations of a run are evaluated
+    again on the adult robot without growth.  String form ``evo-devo:0.5``.
+
+    :param start_size: the size at the start of each episode (> 0).
+    """
+
+    start_size: float
+
+    def __post_init__(self):
+        if not (isinstance(self.start_size, (int, float)) and not isinstance(self.start_size, bool)
+                and math.isfinite(self.start_size) and self.start_size > 0):
+            raise ValueError(f"evo-devo takes a start size > 0, e.g. evo-devo:0.5, got {self.start_size!r}")
+
+    def coefficients(self, generation):
+        return {}
+
+    @property
+    def spec(self):
+        return f"{EVO_DEVO}:{_fmt(self.start_size)}"
+
+    @property
+    def length(self):
+        return 0
+
+    @property
+    def across_generations(self):
+        return Adult()
+
+    @property
+    def env_kwargs(self):
+        return {EPISODE_KWARGS[0]: float(self.start_size)}
+
+    @property
+    def adult_reevaluation(self):
+        return EVO_DEVO_REEVALUATION
+
+
 class Compose(Schedule):
     """Several schedules at once; coefficients multiply (each is 1 where a schedule is silent)."""
 
@@ -227,6 +300,8 @@ class Compose(Schedule):
         for s in schedules:
             if not isinstance(s, Schedule):
                 raise ValueError(f"Compose takes schedules, got {s!r}")
+            if s.across_generations is not s:
+                raise ValueError(f"{s.spec!r} develops within episodes and cannot be composed with other schedules")
         self.schedules = tuple(schedules)
 
     def coefficients(self, generation):
@@ -271,10 +346,22 @@ def parse_schedule(text) -> Schedule:
     return Compose(*schedules)
 
 
+def parse_generational(text, user: str = "this") -> Schedule:
+    """:func:`parse_schedule` for what changes the morphology only between episodes (the
+    wrappers, RL curricula): ``ValueError`` for a schedule that develops within episodes."""
+    schedule = parse_schedule(text)
+    if schedule.across_generations is not schedule:
+        raise ValueError(f"schedule {schedule.spec!r} develops within episodes, which {user} cannot do; make the "
+                         f"env with {schedule.env_kwargs} and use {schedule.across_generations.spec!r} "
+                         f"(as the evolution runner does)")
+    return schedule
+
+
 def _parse_term(term: str, text: str) -> Schedule:
     known = ("adult, muscle:S, size:S, stiffness:S, mass:S, gravity:S (the paper's paths: stiffness s^2, "
              "mass and gravity s^3, s linear), or linear-size:S, linear-stiffness:S, linear-mass:S, "
-             "linear-gravity:S (the coefficient itself linear); each optionally @LENGTH")
+             "linear-gravity:S (the coefficient itself linear); each optionally @LENGTH; or evo-devo:S "
+             "(growth within each episode)")
     m = _TERM.match(term.lower())
     if not term or m is None:
         raise ValueError(f"cannot parse schedule term {term!r} in {text!r}; expected one of {known}")
@@ -283,6 +370,13 @@ def _parse_term(term: str, text: str) -> Schedule:
         if start is not None or length is not None:
             raise ValueError(f"'adult' takes no start value or length, got {term!r}")
         return Adult()
+    if name == EVO_DEVO:
+        if start is None or length is not None:
+            raise ValueError(f"evo-devo takes a start size and no length, e.g. evo-devo:0.5, got {term!r}")
+        try:
+            return EvoDevo(float(start))
+        except ValueError:
+            raise ValueError(f"evo-devo takes a start size > 0, e.g. evo-devo:0.5, got {text!r}") from None
     linear = name.startswith(LINEAR_PREFIX)
     characteristic = name[len(LINEAR_PREFIX):] if linear else name
     if (linear or characteristic != "muscle") and characteristic not in CHARACTERISTICS:

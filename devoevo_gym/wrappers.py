@@ -5,7 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from devoevo_gym.development import Schedule, parse_schedule
+from devoevo_gym.development import Schedule, parse_generational
 
 
 class _ScheduleState:
@@ -14,7 +14,7 @@ class _ScheduleState:
     def _init_schedule(self, schedule, episodes_per_generation, generation):
         if episodes_per_generation is not None and int(episodes_per_generation) < 1:
             raise ValueError(f"episodes_per_generation must be >= 1, got {episodes_per_generation}")
-        self.schedule: Schedule = parse_schedule(schedule)
+        self.schedule: Schedule = parse_generational(schedule, f"{type(self).__name__}")
         self.episodes_per_generation = episodes_per_generation
         self._episodes = 0
         self.set_generation(generation)

@@ -385,3 +385,27 @@ def test_progress_rate_uses_what_the_optimizer_says_a_generation_costs(tmp_path,
     bar.update(0)
     assert bar.bar.n == 6 and bar.bar.postfix.endswith("best 1.5, 7 evals/s")
     bar.bar.close()
+
+
+# --- evo-devo, a schedule that develops within episodes ----------------------------------
+
+def test_evo_devo_runs_adult_with_growth_and_reevaluates_on_the_adult(tmp_path):
+    from agents.experiment import condition_tasks
+    from devoevo_gym.development import EvoDevo
+
+    (config, _), = condition_tasks(tmp_path / "ed", "evo-devo:0.5", 400, [1], episode_time=12)
+    # stored as before evo-devo was a schedule: adult, the env's growth, 50 generations re-evaluated
+    assert config.schedule == "adult" and config.adult_reevaluation == 50
+    assert config.env_kwargs == {"episode_time": 12.0, "growth_start_size": 0.5}
+    assert condition_tasks(tmp_path / "ed", EvoDevo(0.5), 20, [1])[0][0].adult_reevaluation == 20
+    # from Python, RunConfig takes the schedule itself; a stored config reads back the same
+    direct = RunConfig(seed=1, generations=400, schedule="evo-devo:0.5", env_kwargs={"episode_time": 12.0},
+                       condition="ed")
+    assert direct.to_dict() == config.to_dict() == RunConfig.from_dict(config.to_dict()).to_dict()
+
+    run = run_evolution(fast_config(generations=2, schedule="evo-devo:0.5"), tmp_path / "r")
+    stored = json.loads((run / records.CONFIG).read_text())["run"]
+    assert stored["schedule"] == "adult" and stored["env_kwargs"]["growth_start_size"] == 0.5
+    grown, adult = records.load_records(run), pd.read_parquet(run / records.ADULT_REEVALUATION)
+    assert sorted(set(adult.generation)) == [1, 2] and len(adult) == len(grown)
+    assert (adult["size"] == 1.0).all() and np.isfinite(adult.fitness).all()

@@ -8,7 +8,8 @@ from hypothesis import strategies as st
 
 import devoevo_gym  # noqa: F401
 from devoevo_gym import Morphology
-from devoevo_gym.development import Adult, Compose, Linear, MuscleModel, MusclePath, parse_schedule
+from devoevo_gym.development import (Adult, Compose, EvoDevo, Linear, MuscleModel, MusclePath, parse_generational,
+                                     parse_schedule)
 from devoevo_gym.wrappers import MorphologySchedule, MorphologyScheduleVector
 
 starts = st.floats(0.1, 8.0, allow_nan=False)
@@ -123,6 +124,33 @@ def test_linear_and_paper_spellings_are_kept_apart():
     ("linear-mass:-1", "> 0"), ("linear-size:0.5@1.5", "not an integer"),
 ])
 def test_malformed_schedules(text, message):
+    with pytest.raises(ValueError, match=message):
+        parse_schedule(text)
+
+
+def test_evo_devo_is_a_schedule_that_develops_within_episodes():
+    s = parse_schedule("evo-devo:0.5")
+    assert s == EvoDevo(0.5) and s.spec == "evo-devo:0.5" and parse_schedule(s.spec) == s
+    assert s(1) == s(4000) == Morphology() and s.length == 0          # adult at every generation
+    assert s.across_generations == Adult()
+    assert s.env_kwargs == {"growth_start_size": 0.5} and s.adult_reevaluation == 50
+    plain = parse_schedule("muscle:0.5@20")
+    assert plain.across_generations is plain and plain.env_kwargs == {} and plain.adult_reevaluation == 0
+    assert parse_generational("muscle:0.5@20") == plain
+    with pytest.raises(ValueError, match="develops within episodes, which a wrapper cannot do"):
+        parse_generational(s, "a wrapper")
+    with pytest.raises(ValueError, match="within episodes"):
+        MorphologySchedule(gym.make("DevoEvo/StarfishGait-v0"), "evo-devo:0.5")
+    with pytest.raises(ValueError, match="within episodes"):
+        Compose(EvoDevo(0.5), MuscleModel(0.5))
+
+
+@pytest.mark.parametrize("text, message", [
+    ("evo-devo", "start size"), ("evo-devo:abc", "start size > 0"), ("evo-devo:0", "start size > 0"),
+    ("evo-devo:-1", "> 0"), ("evo-devo:inf", "> 0"), ("evo-devo:0.5@100", "no length"),
+    ("evo-devo:0.5+mass:0.125", "within episodes"),
+])
+def test_malformed_evo_devo(text, message):
     with pytest.raises(ValueError, match=message):
         parse_schedule(text)
 

@@ -25,7 +25,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, Ve
 import devoevo_gym  # noqa: F401  (registers the ids)
 from agents.plugins import resolve_env_id
 from agents.records import atomic_write, write_json_atomic
-from devoevo_gym.development import parse_schedule
+from devoevo_gym.development import parse_generational
 
 ALGORITHMS = ("ppo", "sac")
 
@@ -128,7 +128,7 @@ class DevelopmentCurriculum(BaseCallback):
         super().__init__(verbose)
         if int(steps_per_generation) < 1:
             raise ValueError(f"steps_per_generation must be >= 1, got {steps_per_generation}")
-        self.schedule = parse_schedule(schedule)
+        self.schedule = parse_generational(schedule, "a curriculum")
         self.steps_per_generation = int(steps_per_generation)
         self.generation = 0
         self.history = []          # (timesteps, generation) at each change
@@ -207,7 +207,7 @@ def train(out, algo: str = "ppo", env_id: str = "DevoEvo/Starfish-v0", timesteps
           seed: int = 0, frame_skip: int = 10, verbose: int = 0) -> Path:
     """Train a policy; writes ``_config.json``, ``policy.npz`` and TensorBoard logs to ``out``."""
     algorithm = _algorithm(algo)
-    schedule = parse_schedule(schedule)
+    schedule = parse_generational(schedule, "an RL curriculum")
     timesteps = int(timesteps)
     if timesteps < 1:
         raise ValueError(f"timesteps must be >= 1, got {timesteps}")
