@@ -409,3 +409,15 @@ def test_evo_devo_runs_adult_with_growth_and_reevaluates_on_the_adult(tmp_path):
     grown, adult = records.load_records(run), pd.read_parquet(run / records.ADULT_REEVALUATION)
     assert sorted(set(adult.generation)) == [1, 2] and len(adult) == len(grown)
     assert (adult["size"] == 1.0).all() and np.isfinite(adult.fitness).all()
+
+
+def test_the_full_scale_experiment_file_reads_as_the_paper(tmp_path):
+    from agents.experiment import experiment_tasks, load_experiment
+
+    tasks, dirs, _ = experiment_tasks(load_experiment(Path(__file__).parents[1] / "examples" / "paper_full.toml"),
+                                      tmp_path)
+    assert len(tasks) == 200 and [d.name for d in dirs] == ["adult", "muscle0.5"]
+    configs = [c for c, _ in tasks]
+    assert {c.generations for c in configs} == {4000} and {c.solver for c in configs} == {"converged"}
+    assert {c.optimizer_kwargs["mu"] for c in configs} == {5} and {c.optimizer_kwargs["lam"] for c in configs} == {15}
+    assert sorted({c.seed for c in configs}) == list(range(1, 101))
