@@ -73,12 +73,15 @@ def rest_table(solver: Solver, reference: dict, noisy_reference: dict) -> tuple[
     return rows, ok
 
 
-def convergence_table(solver: Solver, refs: dict, finer: dict, gaits: int) -> tuple[list[str], bool]:
+def convergence_table(solver: Solver, refs: dict, finer: dict, gaits: int, cache) -> tuple[list[str], bool]:
+    """Random gaits against the finer reference (dt/8): the dt/4 one is not converged in the
+    upper tail (its 90th percentile is 7-12 % above dt/8's); their Spearman agreement is the
+    bar where the dynamics are chaotic."""
     rows, ok = [], True
     for name, morphology in v.CONVERGENCE.items():
-        result = v.random_gaits(solver, morphology, gaits)
-        ref, fine = refs[name], finer[name]
-        agreement = v.compare(fine["fitness"], ref["fitness"], fine["rolled"], ref["rolled"])["spearman"]
+        result = _cached(cache, f"gaits:{solver.spec}:{name}:{gaits}", lambda m=morphology: v.random_gaits(solver, m, gaits))
+        ref, coarse = finer[name], refs[name]
+        agreement = v.compare(coarse["fitness"], ref["fitness"], coarse["rolled"], ref["rolled"])["spearman"]
         row = v.compare(result["fitness"], ref["fitness"], result["rolled"], ref["rolled"])
         passed = v.convergence_passes(row, agreement)
         ok &= passed
@@ -102,7 +105,7 @@ def voxel_convergence_table(solver: Solver, gaits: int, cache) -> tuple[list[str
                            lambda: run(v.FINER_REFERENCE))
             result = run(solver)
             agreement = v.compare(fine["fitness"], ref["fitness"], fine["rolled"], ref["rolled"])["spearman"]
-            row = v.compare(result["fitness"], ref["fitness"], result["rolled"], ref["rolled"])
+            row = v.compare(result["fitness"], fine["fitness"], result["rolled"], fine["rolled"])
             passed = v.convergence_passes(row, agreement)
             ok &= passed
             rows.append(f"| {encoding}, {name} | {row['median']:.2f} ({row['median_reference']:.2f}) | "
@@ -152,8 +155,9 @@ def main(argv=None) -> int:
     reference = _cached(args.cache, "rest:" + v.REFERENCE.spec, lambda: v.rest(v.REFERENCE, v.GRID.values()))
     noisy_reference = _cached(args.cache, "noisy-rest:" + v.REFERENCE.spec, lambda: v.rest(
         v.REFERENCE, v.GRID.values(), seeds=NOISE_SEEDS, noise=True))
-    lines = [f"Reference: `{v.REFERENCE.spec}` ({v.REFERENCE.sweeps} sweeps a 5 ms step); finer reference "
-             f"`{v.FINER_REFERENCE.spec}`.", ""]
+    lines = [f"References: `{v.REFERENCE.spec}` (dt/4, {v.REFERENCE.sweeps} sweeps a 5 ms step) for rest and "
+             f"energy; `{v.FINER_REFERENCE.spec}` (dt/8, {v.FINER_REFERENCE.sweeps} sweeps) for random gaits, "
+             f"whose upper tail the dt/4 one has not converged.", ""]
     all_ok = {}
     for solver in solvers:
         rows, ok = rest_table(solver, reference, noisy_reference)
@@ -172,10 +176,11 @@ def main(argv=None) -> int:
                                lambda m=m: v.random_gaits(v.FINER_REFERENCE, m, args.gaits))
                  for name, m in v.CONVERGENCE.items()}
         for solver in solvers:
-            rows, ok = convergence_table(solver, refs, finer, args.gaits)
-            lines += [f"### `{solver.spec}`: convergence, {args.gaits} random gaits with motor noise", "",
+            rows, ok = convergence_table(solver, refs, finer, args.gaits, args.cache)
+            lines += [f"### `{solver.spec}`: convergence, {args.gaits} random gaits with motor noise, against "
+                      f"`{v.FINER_REFERENCE.spec}`", "",
                       "| morphology | median fitness (m) (ref.) | 90th percentile (m) (ref.) | KS p | rolling (ref.) | "
-                      "Spearman (references' own) | |", "|---|---|---|---|---|---|---|", *rows, ""]
+                      "Spearman (dt/4 reference's) | |", "|---|---|---|---|---|---|---|", *rows, ""]
             all_ok[solver.spec] &= ok
             print("\n".join(lines[-len(rows) - 5:]), flush=True)
     if args.voxel_gaits:
