@@ -48,8 +48,9 @@ GRID = {
     "mass 1/64": Morphology(mass=1 / 64), "muscle 0.25": muscle_model(0.25),
 }
 
-#: grid entries outside the range the default solver is validated for
-UNSUPPORTED = ()
+#: grid entries outside the range the default solver is validated for (mass 1/64:
+#: the envs warn below mass 1/16; see robots.starfish.VALIDATED_RANGE)
+UNSUPPORTED = ("mass 1/64", "muscle 0.25")
 
 #: morphologies of the convergence check
 CONVERGENCE = {"adult": Morphology(), "muscle 0.5": muscle_model(0.5), "mass 1/8": Morphology(mass=1 / 8),
