@@ -73,6 +73,18 @@ def rest_table(solver: Solver, reference: dict, noisy_reference: dict) -> tuple[
     return rows, ok
 
 
+def _convergence_row(label: str, result: dict, reference: dict, coarse: dict) -> tuple[str, bool]:
+    """One markdown row: ``result``'s random gaits against ``reference``'s, with the
+    agreement of ``coarse`` (the other reference) as the bar where the dynamics are chaotic."""
+    agreement = v.compare(coarse["fitness"], reference["fitness"], coarse["rolled"], reference["rolled"])["spearman"]
+    row = v.compare(result["fitness"], reference["fitness"], result["rolled"], reference["rolled"])
+    passed = v.convergence_passes(row, agreement)
+    return (f"| {label} | {row['median']:.2f} ({row['median_reference']:.2f}) | "
+            f"{row['p90']:.2f} ({row['p90_reference']:.2f}) | {row['ks_p']:.2f} | "
+            f"{100 * row['rolling']:.0f} % ({100 * row['rolling_reference']:.0f} %) | "
+            f"{row['spearman']:.2f} ({agreement:.2f}) | {'pass' if passed else 'FAIL'} |"), passed
+
+
 def convergence_table(solver: Solver, refs: dict, finer: dict, gaits: int, cache) -> tuple[list[str], bool]:
     """Random gaits against the finer reference (dt/8): the dt/4 one is not converged in the
     upper tail (its 90th percentile is 7-12 % above dt/8's); their Spearman agreement is the
@@ -80,15 +92,9 @@ def convergence_table(solver: Solver, refs: dict, finer: dict, gaits: int, cache
     rows, ok = [], True
     for name, morphology in v.CONVERGENCE.items():
         result = _cached(cache, f"gaits:{solver.spec}:{name}:{gaits}", lambda m=morphology: v.random_gaits(solver, m, gaits))
-        ref, coarse = finer[name], refs[name]
-        agreement = v.compare(coarse["fitness"], ref["fitness"], coarse["rolled"], ref["rolled"])["spearman"]
-        row = v.compare(result["fitness"], ref["fitness"], result["rolled"], ref["rolled"])
-        passed = v.convergence_passes(row, agreement)
+        row, passed = _convergence_row(name, result, finer[name], refs[name])
+        rows.append(row)
         ok &= passed
-        rows.append(f"| {name} | {row['median']:.2f} ({row['median_reference']:.2f}) | "
-                    f"{row['p90']:.1f} ({row['p90_reference']:.1f}) | {row['ks_p']:.2f} | "
-                    f"{100 * row['rolling']:.0f} % ({100 * row['rolling_reference']:.0f} %) | "
-                    f"{row['spearman']:.2f} ({agreement:.2f}) | {'pass' if passed else 'FAIL'} |")
     return rows, ok
 
 
@@ -100,18 +106,12 @@ def voxel_convergence_table(solver: Solver, gaits: int, cache) -> tuple[list[str
             def run(s, m=morphology, e=encoding):
                 return v.random_voxel_gaits(s, m, e, gaits)
 
-            ref = _cached(cache, f"voxel:{v.REFERENCE.spec}:{encoding}:{name}:{gaits}", lambda: run(v.REFERENCE))
+            coarse = _cached(cache, f"voxel:{v.REFERENCE.spec}:{encoding}:{name}:{gaits}", lambda: run(v.REFERENCE))
             fine = _cached(cache, f"voxel:{v.FINER_REFERENCE.spec}:{encoding}:{name}:{gaits}",
                            lambda: run(v.FINER_REFERENCE))
-            result = run(solver)
-            agreement = v.compare(fine["fitness"], ref["fitness"], fine["rolled"], ref["rolled"])["spearman"]
-            row = v.compare(result["fitness"], fine["fitness"], result["rolled"], fine["rolled"])
-            passed = v.convergence_passes(row, agreement)
+            row, passed = _convergence_row(f"{encoding}, {name}", run(solver), fine, coarse)
+            rows.append(row)
             ok &= passed
-            rows.append(f"| {encoding}, {name} | {row['median']:.2f} ({row['median_reference']:.2f}) | "
-                        f"{row['p90']:.2f} ({row['p90_reference']:.2f}) | {row['ks_p']:.2f} | "
-                        f"{100 * row['rolling']:.0f} % ({100 * row['rolling_reference']:.0f} %) | "
-                        f"{row['spearman']:.2f} ({agreement:.2f}) | {'pass' if passed else 'FAIL'} |")
     return rows, ok
 
 
@@ -159,39 +159,33 @@ def main(argv=None) -> int:
              f"energy; `{v.FINER_REFERENCE.spec}` (dt/8, {v.FINER_REFERENCE.sweeps} sweeps) for random gaits, "
              f"whose upper tail the dt/4 one has not converged.", ""]
     all_ok = {}
+
+    def emit(solver, title, columns, rows, ok):
+        section = [f"### `{solver.spec}`: {title}", "", "| " + " | ".join(columns) + " | |",
+                   "|" + "---|" * (len(columns) + 1), *rows, ""]
+        lines.extend(section)
+        all_ok[solver.spec] = all_ok.get(solver.spec, True) and ok
+        print("\n".join(section), flush=True)
+
     for solver in solvers:
-        rows, ok = rest_table(solver, reference, noisy_reference)
-        lines += [f"### `{solver.spec}`: rest and energy ({solver.sweeps} sweeps a 5 ms step)", "",
-                  "| morphology | distance, no noise (m) | KE at 60 s (J) (ref.) | energy rise (%) | "
-                  "worst rigid strain after settling (%) (ref.) | max distance, noise, 8 seeds (m) (ref.) | "
-                  "max turns, noise (ref.) | |",
-                  "|---|---|---|---|---|---|---|---|", *rows, ""]
-        all_ok[solver.spec] = ok
-        print("\n".join(lines[-len(rows) - 5:]), flush=True)
+        emit(solver, f"rest and energy ({solver.sweeps} sweeps a 5 ms step)",
+             ["morphology", "distance, no noise (m)", "KE at 60 s (J) (ref.)", "energy rise (%)",
+              "worst rigid strain after settling (%) (ref.)", "max distance, noise, 8 seeds (m) (ref.)",
+              "max turns, noise (ref.)"], *rest_table(solver, reference, noisy_reference))
+    gait_columns = ["median (ref.)", "90th percentile (ref.)", "KS p", "rolling (ref.)", "Spearman (dt/4 reference's)"]
     if not args.skip_convergence:
-        refs = {name: _cached(args.cache, f"gaits:{v.REFERENCE.spec}:{name}:{args.gaits}",
-                              lambda m=m: v.random_gaits(v.REFERENCE, m, args.gaits))
-                for name, m in v.CONVERGENCE.items()}
-        finer = {name: _cached(args.cache, f"gaits:{v.FINER_REFERENCE.spec}:{name}:{args.gaits}",
-                               lambda m=m: v.random_gaits(v.FINER_REFERENCE, m, args.gaits))
-                 for name, m in v.CONVERGENCE.items()}
+        refs, finer = ({name: _cached(args.cache, f"gaits:{r.spec}:{name}:{args.gaits}",
+                                      lambda m=m, r=r: v.random_gaits(r, m, args.gaits))
+                        for name, m in v.CONVERGENCE.items()} for r in (v.REFERENCE, v.FINER_REFERENCE))
         for solver in solvers:
-            rows, ok = convergence_table(solver, refs, finer, args.gaits, args.cache)
-            lines += [f"### `{solver.spec}`: convergence, {args.gaits} random gaits with motor noise, against "
-                      f"`{v.FINER_REFERENCE.spec}`", "",
-                      "| morphology | median fitness (m) (ref.) | 90th percentile (m) (ref.) | KS p | rolling (ref.) | "
-                      "Spearman (dt/4 reference's) | |", "|---|---|---|---|---|---|---|", *rows, ""]
-            all_ok[solver.spec] &= ok
-            print("\n".join(lines[-len(rows) - 5:]), flush=True)
+            emit(solver, f"convergence, {args.gaits} random gaits with motor noise (m), against "
+                         f"`{v.FINER_REFERENCE.spec}`", ["morphology", *gait_columns],
+                 *convergence_table(solver, refs, finer, args.gaits, args.cache))
     if args.voxel_gaits:
         for solver in solvers:
-            rows, ok = voxel_convergence_table(solver, args.voxel_gaits, args.cache)
-            lines += [f"### `{solver.spec}`: voxel robot, convergence, {args.voxel_gaits} random gaits "
-                      f"(distances in body lengths)", "",
-                      "| encoding, morphology | median (ref.) | 90th percentile (ref.) | KS p | rolling (ref.) | "
-                      "Spearman (references' own) | |", "|---|---|---|---|---|---|---|", *rows, ""]
-            all_ok[solver.spec] &= ok
-            print("\n".join(lines[-len(rows) - 5:]), flush=True)
+            emit(solver, f"voxel robot, convergence, {args.voxel_gaits} random gaits (body lengths), against "
+                         f"`{v.FINER_REFERENCE.spec}`", ["encoding, morphology", *gait_columns],
+                 *voxel_convergence_table(solver, args.voxel_gaits, args.cache))
     lines.append("Verdict: " + ", ".join(f"`{s}` {'passes' if ok else 'fails'}" for s, ok in all_ok.items())
                  + " (over the supported range).")
     print(lines[-1])

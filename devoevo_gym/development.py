@@ -159,7 +159,21 @@ def _check_characteristic(characteristic):
 
 
 @dataclass(frozen=True, eq=False)
-class MusclePath(Schedule):
+class _Alone(Schedule):
+    """One characteristic develops from ``start`` (generation 1) to adult (``length``), the others adult."""
+
+    characteristic: str
+    start: float
+    length: int = DEFAULT_LENGTH
+
+    def __post_init__(self):
+        _check_characteristic(self.characteristic)
+        _check_start(self.characteristic, self.start)
+        _check_length(self.length)
+
+
+@dataclass(frozen=True, eq=False)
+class MusclePath(_Alone):
     """One characteristic alone along the muscle model's path (the paper's schedules).
 
     The size parameter s goes linearly from ``start ** (1 / k)`` (generation 1)
@@ -170,15 +184,6 @@ class MusclePath(Schedule):
     :param characteristic: "size", "stiffness", "mass" or "gravity".
     :param start: the characteristic's value at generation 1 (not s).
     """
-
-    characteristic: str
-    start: float
-    length: int = DEFAULT_LENGTH
-
-    def __post_init__(self):
-        _check_characteristic(self.characteristic)
-        _check_start(self.characteristic, self.start)
-        _check_length(self.length)
 
     @property
     def exponent(self) -> int:
@@ -200,7 +205,7 @@ class MusclePath(Schedule):
 
 
 @dataclass(frozen=True, eq=False)
-class Linear(Schedule):
+class Linear(_Alone):
     """One characteristic itself linear from ``start`` (generation 1) to 1.0 (generation ``length``).
 
     Not the paper's path for stiffness, mass and gravity (see
@@ -209,15 +214,6 @@ class Linear(Schedule):
 
     :param characteristic: "size", "stiffness", "mass" or "gravity".
     """
-
-    characteristic: str
-    start: float
-    length: int = DEFAULT_LENGTH
-
-    def __post_init__(self):
-        _check_characteristic(self.characteristic)
-        _check_start(self.characteristic, self.start)
-        _check_length(self.length)
 
     def coefficients(self, generation):
         p = _progress(generation, self.length)

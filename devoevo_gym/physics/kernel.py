@@ -190,6 +190,38 @@ def _solve_contacts(pos, vel, sy, target_vn, friction, acc_n, acc_t):
 
 
 @njit(**_JIT)
+def _solve_springs(vel, sy, dirs, bias, impulse, relax):
+    """One Gauss-Seidel sweep over the springs (soft constraints, Catto 2011).
+
+    :param relax: rigid links are solved as pure velocity constraints (no
+        position bias, no softness), the elastic springs as always.
+    """
+    D = len(vel)
+    S, B = impulse.shape
+    inv_mass, spring_a, spring_b = sy.inv_mass, sy.spring_a, sy.spring_b
+    soft_mass, gamma, link_mass = sy.soft_mass, sy.gamma, sy.link_mass
+    for s in range(S):
+        a = spring_a[s]
+        e = spring_b[s]
+        hard = relax and sy.rigid[s]
+        for b in range(B):
+            cdot = 0.0
+            for d in range(D):
+                cdot += dirs[d, s, b] * (vel[d][e, b] - vel[d][a, b])
+            if hard:
+                li = -link_mass[s, b] * cdot
+            else:
+                li = -soft_mass[s, b] * (cdot + bias[s, b] + gamma[s, b] * impulse[s, b])
+            impulse[s, b] += li
+            la = li * inv_mass[a, b]
+            le = li * inv_mass[e, b]
+            for d in range(D):
+                u = dirs[d, s, b]
+                vel[d][a, b] -= la * u
+                vel[d][e, b] += le * u
+
+
+@njit(**_JIT)
 def simulate(sy, gait, state, step0, n_steps):
     """Advance every robot of the batch by ``n_steps`` control steps, in place.
 
@@ -202,7 +234,7 @@ def simulate(sy, gait, state, step0, n_steps):
     """
     pos, vel, rest, impulse = state.pos, state.vel, state.rest, state.impulse
     inv_mass, radius, spring_a, spring_b = sy.inv_mass, sy.radius, sy.spring_a, sy.spring_b
-    gamma, soft_mass, bias_coef, link_mass, rigid = sy.gamma, sy.soft_mass, sy.bias_coef, sy.link_mass, sy.rigid
+    bias_coef = sy.bias_coef
     D = len(pos)
     up = D - 1
     N, B = pos[0].shape
@@ -309,21 +341,7 @@ def simulate(sy, gait, state, step0, n_steps):
             # which keeps rigid springs within ~2 % through tentacle impacts
             for _it in range(sy.iterations):
                 _solve_contacts(pos, vel, sy, target_vn, friction, acc_n, acc_t)
-                for s in range(S):
-                    a = spring_a[s]
-                    e = spring_b[s]
-                    for b in range(B):
-                        cdot = 0.0
-                        for d in range(D):
-                            cdot += dirs[d, s, b] * (vel[d][e, b] - vel[d][a, b])
-                        li = -soft_mass[s, b] * (cdot + bias[s, b] + gamma[s, b] * impulse[s, b])
-                        impulse[s, b] += li
-                        la = li * inv_mass[a, b]
-                        le = li * inv_mass[e, b]
-                        for d in range(D):
-                            u = dirs[d, s, b]
-                            vel[d][a, b] -= la * u
-                            vel[d][e, b] += le * u
+                _solve_springs(vel, sy, dirs, bias, impulse, False)
 
             # --- symplectic Euler, then put sunk particles back on the floor -
             for d in range(D):
@@ -346,25 +364,7 @@ def simulate(sy, gait, state, step0, n_steps):
             # gap would brake a particle before the substep in which it bounces.
             for _it in range(sy.relax_iterations):
                 _solve_contacts(pos, vel, sy, target_vn, friction, acc_n, acc_t)
-                for s in range(S):
-                    a = spring_a[s]
-                    e = spring_b[s]
-                    hard = rigid[s]
-                    for b in range(B):
-                        cdot = 0.0
-                        for d in range(D):
-                            cdot += dirs[d, s, b] * (vel[d][e, b] - vel[d][a, b])
-                        if hard:
-                            li = -link_mass[s, b] * cdot
-                        else:
-                            li = -soft_mass[s, b] * (cdot + bias[s, b] + gamma[s, b] * impulse[s, b])
-                        impulse[s, b] += li
-                        la = li * inv_mass[a, b]
-                        le = li * inv_mass[e, b]
-                        for d in range(D):
-                            u = dirs[d, s, b]
-                            vel[d][a, b] -= la * u
-                            vel[d][e, b] += le * u
+                _solve_springs(vel, sy, dirs, bias, impulse, True)
 
         # --- tracking: unwrapped body angle ---------------------------------
         hn = sy.track_nodes[0]
