@@ -221,20 +221,17 @@ def test_3d_restitution_with_radius():
     assert world.pos[2, 0, 0] >= 0.25 - 1e-9
 
 
-def test_tiles_and_threads_do_not_change_results(rng, monkeypatch):
-    """World.run simulates tiles of lanes, in threads if asked: the same bits as one pass."""
-    import devoevo_gym.physics.world as world_module
-
+def test_threads_do_not_change_results(rng):
+    """World.run splits the lanes over threads if asked: the same bits as one pass."""
     genotypes = rng.random((20, sf.N_GENES))
     keys = rng.integers(0, 2**63, 20)
     morphologies = [Morphology(mass=0.125)] * 10 + [Morphology(stiffness=4)] * 10
 
-    def fitness(threads, tile):
-        monkeypatch.setattr(world_module, "TILE", tile)
+    def fitness(threads):
         world = make_world(morphologies, keys)
         world.threads = threads
         return run_gaits(world, genotypes, steps=3000)["fitness"]
 
-    one_pass = fitness(1, 1000)
-    assert np.array_equal(fitness(1, 8), one_pass)
-    assert np.array_equal(fitness(2, 4), one_pass)
+    one_pass = fitness(1)
+    assert np.array_equal(fitness(2), one_pass)
+    assert np.array_equal(fitness(3), one_pass)          # tiles of 8, 8 and 4 lanes

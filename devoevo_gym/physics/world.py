@@ -92,10 +92,7 @@ class Body:
                 and self.n_channels == other.n_channels)
 
 
-# Lanes simulated together through a whole run: few enough that a tile's
-# springs, particles and scratch arrays stay in the L1 cache.
-TILE = 8
-# the System fields with a batch axis (last), which a tile slices
+# the System fields with a batch axis (last), which a thread's tile slices
 _SYSTEM_LANES = ("inv_mass", "mass", "radius", "mu", "drag", "gravity", "gamma", "soft_mass", "bias_coef",
                  "link_mass", "act_rest0", "act_gain")
 
@@ -104,7 +101,7 @@ _threads = 1
 
 
 def set_threads(n: int) -> None:
-    """Threads each World of this process simulates its tiles of lanes in (from its creation on)."""
+    """Threads each World of this process splits its lanes over (for Worlds created from now on)."""
     global _threads
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"threads must be an integer >= 1, got {n!r}")
@@ -303,15 +300,18 @@ class World:
     def run(self, n_steps: int):
         """Advance all lanes by ``n_steps`` control steps.
 
-        The lanes are simulated in tiles of :data:`TILE` (their whole state
-        then fits in the L1 cache through every sweep), in ``self.threads``
-        threads.  Lanes never interact, so the result is the same, bit for
-        bit, whatever the tiling or the number of threads.
+        With ``self.threads`` > 1 the lanes are split into that many tiles (of
+        whole vector registers), simulated in parallel threads by the nogil
+        kernel.  Lanes never interact, so the result is the same, bit for bit,
+        whatever the number of threads.  (Smaller tiles on one thread were
+        measured slower: the short lane loops cost more than the cache they save.)
         """
         n_steps = int(n_steps)
         if n_steps <= 0:
             return
-        tiles = [(lo, min(lo + TILE, self.width)) for lo in range(0, self.width, TILE)]
+        registers = -(-self.width // LANE_WIDTH)
+        per_tile = -(-registers // self.threads) * LANE_WIDTH
+        tiles = [(lo, min(lo + per_tile, self.width)) for lo in range(0, self.width, per_tile)]
         if len(tiles) == 1:
             simulate(self.system, self.gait, self.state, self.step, n_steps)
         else:
@@ -325,12 +325,8 @@ class World:
                     for w, t in zip(whole, tile) if isinstance(whole, tuple) else [(whole, tile)]:
                         w[..., lo:hi] = t
 
-            if self.threads > 1:
-                with ThreadPoolExecutor(self.threads) as pool:
-                    list(pool.map(run_tile, tiles))
-            else:
-                for bounds in tiles:
-                    run_tile(bounds)
+            with ThreadPoolExecutor(len(tiles)) as pool:
+                list(pool.map(run_tile, tiles))
         self.step += n_steps
 
     @property
