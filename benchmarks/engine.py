@@ -53,6 +53,29 @@ def ours(batch: int, repeats: int = 3, seed: int = 0, solver=DEFAULT_SOLVER) -> 
     return {"s_per_eval": per_eval, "evals_per_s": 1 / per_eval, "spring_updates_per_s": updates}
 
 
+def threads_speedup(batch: int = 64, threads: int = 2, repeats: int = 3, seed: int = 0) -> float:
+    """Wall-time speed-up of one World split over ``threads`` threads, against one thread (medians)."""
+    rng = np.random.default_rng(seed)
+    genotypes = rng.random((batch, sf.N_GENES))
+    keys = rng.integers(0, 2**63, batch)
+
+    def wall(n):
+        def run():
+            world = make_world([Morphology()] * batch, keys)
+            world.threads = n
+            run_gaits(world, genotypes)
+
+        run()
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            run()
+            times.append(time.perf_counter() - start)
+        return statistics.median(times)
+
+    return wall(1) / wall(threads)
+
+
 def voxel(batch: int = 30, repeats: int = 3, seed: int = 0, solver=DEFAULT_SOLVER) -> dict:
     """CPU seconds per 10.5 s voxel-robot evaluation (5 250 steps of 2 ms, 48 voxels), median of repeats."""
     from devoevo_gym.envs.voxel import EPISODE_STEPS, make_world as voxel_world, run_voxel_gaits
@@ -97,6 +120,9 @@ def main(argv=None):
     for label, r in rows:
         print(f"{label:44s} {r['s_per_eval'] * 1e3:12.2f} {r['evals_per_s']:13.1f} "
               f"{r['spring_updates_per_s']:13.3g} {r['s_per_eval'] / reference:13.2f}x")
+    if not args.quick:
+        print(f"{'devoevo-gym, converged, batch 64, 2 threads':44s} wall-time speed-up over 1 thread: "
+              f"{threads_speedup(64, 2, args.repeats):.2f}x")
     print(f"{'authors C++ engine (reported)':44s} {AUTHORS_ENGINE_S * 1e3:12.0f} {1 / AUTHORS_ENGINE_S:13.1f} "
           f"{'':13s} {AUTHORS_ENGINE_S / reference:13.1f}x")
     for solver in () if args.quick else (DEFAULT_SOLVER, "paper"):
