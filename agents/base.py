@@ -174,9 +174,9 @@ class HistoryReplay:
     Put it before :class:`Optimizer` among the bases.
     """
 
+    @abc.abstractmethod
     def _rebuild(self, state: dict) -> None:
         """Make a fresh inner optimiser from the constructor's settings (and ``state``'s)."""
-        raise NotImplementedError
 
     def _record(self, fitness) -> None:
         self._history.append(np.asarray(fitness, dtype=np.float64).tolist())
