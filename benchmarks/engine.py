@@ -30,13 +30,14 @@ from devoevo_gym.robots import starfish as sf
 AUTHORS_ENGINE_S = 0.39   # the authors' C++ engine, one episode, measured on this machine class
 
 
-def _median_cpu(run, repeats: int) -> float:
+def _median_cpu(run, repeats: int, clock=time.process_time) -> float:
+    """Median time of ``repeats`` calls of ``run`` after a warm-up (CPU time unless ``clock`` says)."""
     run()                                                   # warm-up (compilation, caches)
     times = []
     for _ in range(repeats):
-        start = time.process_time()
+        start = clock()
         run()
-        times.append(time.process_time() - start)
+        times.append(clock() - start)
     return statistics.median(times)
 
 
@@ -65,13 +66,7 @@ def threads_speedup(batch: int = 64, threads: int = 2, repeats: int = 3, seed: i
             world.threads = n
             run_gaits(world, genotypes)
 
-        run()
-        times = []
-        for _ in range(repeats):
-            start = time.perf_counter()
-            run()
-            times.append(time.perf_counter() - start)
-        return statistics.median(times)
+        return _median_cpu(run, repeats, clock=time.perf_counter)
 
     return wall(1) / wall(threads)
 
