@@ -5,10 +5,10 @@
 light and very stiff robots: a rigid spring of 500 kN/m between two 1/8 kg
 particles oscillates at ~2 800 rad/s, 14 radians a step, where Gauss-Seidel
 does not converge and its position bias pumps energy into the robot.  The
-default, ``"converged"``, sub-steps the control step (the paper's dt stays the
-step of control and motor noise) and relaxes the rigid links after each
-substep; ``python -m benchmarks.physics`` measures both over the morphology
-range.
+default, ``"converged"``, solves the control step (the paper's dt stays the
+step of control and motor noise) in 4 substeps of 2 sweeps and holds springs
+stiffer than a substep resolves at the highest frequency it does;
+``python -m benchmarks.physics`` measures both over the morphology range.
 """
 
 from __future__ import annotations
