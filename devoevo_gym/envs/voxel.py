@@ -304,8 +304,9 @@ class VoxelEnv(_VoxelClosedLoop, ClosedLoopEnv):
     | kwarg       | default | meaning                                  |
     |-------------|---------|------------------------------------------|
     | morphology  | adult   | the starting morphology (e.g. ``{"mass": 0.25}``) |
-    | frame_skip  | 10      | physics steps per env step (20 ms)       |
+    | frame_skip  | 10      | control steps (2 ms) per env step (20 ms) |
     | render_mode | None    | "rgb_array" or "human"                   |
+    | solver      | "converged" | or "paper" (one 2 ms step of 5 sweeps) |
 
     ## Vectorized environment
     :class:`VoxelVectorEnv` (``gym.make_vec``): all sub-envs in one kernel
