@@ -130,9 +130,4 @@ def soft_constraint(stiffness, damping_ratio, inv_mass_a, inv_mass_b, h):
     return gamma, 1.0 / (w + gamma), h * stiffness * gamma, reduced_mass
 
 
-def spring_frequency(stiffness, inv_mass_a, inv_mass_b):
-    """Natural angular frequency sqrt(k W) of each spring (rad/s)."""
-    return np.sqrt(np.asarray(stiffness) * (np.asarray(inv_mass_a) + np.asarray(inv_mass_b)))
-
-
-__all__ = ["Solver", "SOLVERS", "DEFAULT_SOLVER", "soft_constraint", "spring_frequency"]
+__all__ = ["Solver", "SOLVERS", "DEFAULT_SOLVER", "soft_constraint"]

@@ -176,11 +176,11 @@ class World:
         inv_mass = 1.0 / mass
         spring_a = np.ascontiguousarray(first.springs[:, 0], dtype=np.int64)
         spring_b = np.ascontiguousarray(first.springs[:, 1], dtype=np.int64)
-        self.stiffness = stack(lambda b: b.stiffness)
         self.damping_ratio = float(first.damping_ratio)
+        # springs stiffer than a substep resolves are held at the highest frequency it does;
+        # self.stiffness is what the solver simulates (and World.energy counts)
         w = inv_mass[spring_a] + inv_mass[spring_b]
-        # springs stiffer than a substep resolves are held at the highest frequency it does
-        self.stiffness = np.minimum(self.stiffness, (self.solver.max_omega_h / h) ** 2 / w)
+        self.stiffness = np.minimum(stack(lambda b: b.stiffness), (self.solver.max_omega_h / h) ** 2 / w)
         gamma, soft_mass, bias_coef, link_mass = (np.ascontiguousarray(x) for x in soft_constraint(
             self.stiffness, self.damping_ratio, inv_mass[spring_a], inv_mass[spring_b], h))
         channels = np.asarray(first.muscle_channels, dtype=np.int64)
@@ -236,9 +236,7 @@ class World:
         """Every array whose last axis is the batch: what a lane's state consists of."""
         arrays = [self.pos, self.vel, self.state.rest, self.state.impulse, self.state.angle, self.state.heading,
                   self.stiffness]
-        arrays += [getattr(self.system, f) for f in ("mass", "inv_mass", "radius", "mu", "drag", "gravity",
-                                                     "gamma", "soft_mass", "bias_coef", "link_mass",
-                                                     "act_rest0", "act_gain")]
+        arrays += [getattr(self.system, f) for f in _SYSTEM_LANES]
         return arrays + list(self.gait)
 
     def copy_lanes(self, source: "World", source_lanes, lanes):
