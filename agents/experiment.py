@@ -146,6 +146,9 @@ def experiment_tasks(spec: dict, out=None):
                                  episode_time=spec.get("episode_time"), env_id=spec.get("env", DEFAULT_ENV),
                                  encoding=spec.get("encoding"), solver=solver)
         dirs.append(out / name)
+    # seed by seed (conditions in file order within a seed): an experiment stopped part-way
+    # holds complete paired seeds rather than all of one condition and none of the other
+    tasks.sort(key=lambda task: task[0].seed)
     return tasks, dirs, out
 
 

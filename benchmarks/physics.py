@@ -91,7 +91,7 @@ def convergence_table(solver: Solver, refs: dict, finer: dict, gaits: int, cache
     bar where the dynamics are chaotic."""
     rows, ok = [], True
     for name, morphology in v.CONVERGENCE.items():
-        result = _cached(cache, f"gaits:{solver.spec}:{name}:{gaits}", lambda m=morphology: v.random_gaits(solver, m, gaits))
+        result = _cached(cache, f"gaits:{solver.settings}:{name}:{gaits}", lambda m=morphology: v.random_gaits(solver, m, gaits))
         row, passed = _convergence_row(name, result, finer[name], refs[name])
         rows.append(row)
         ok &= passed

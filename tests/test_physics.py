@@ -98,6 +98,11 @@ def test_restitution():
     assert abs(world.vel[1, 0, 0]) < 1e-9
 
 
+# Resting velocities of the default (float32) solver jitter at ~1e-4 of g h, the velocity gravity
+# adds every substep; the float64 solvers hold them below 1e-9.  Rest is checked on positions.
+FLOAT32_JITTER = 1e-4
+
+
 @pytest.mark.parametrize("mu", [0.5, 1.0])
 def test_sliding_friction_deceleration(mu):
     """A block sliding on the floor decelerates at the dynamic mu * g (mu / 2)."""
@@ -113,9 +118,14 @@ def test_sliding_friction_deceleration(mu):
     deceleration = (20.0 - v) / 0.2
     assert deceleration == pytest.approx(mu / 2 * 100, rel=0.05)
     world.run(1000)
-    assert abs(world.vel[0, :, 0]).max() < 1e-6     # static friction holds it
+    # static friction holds it: what is left is float32 rounding (velocities jitter by ~3e-5
+    # m/s, ~2e-4 of the g h = 0.125 m/s that gravity adds every substep) and it goes nowhere
+    assert abs(world.vel[0, :, 0]).max() < FLOAT32_JITTER
     expected = 20.0 ** 2 / (2 * mu / 2 * 100)
     assert world.centre()[0, 0] - x0 == pytest.approx(expected, rel=0.05)
+    x1 = world.centre()[0, 0]
+    world.run(1000)
+    assert abs(world.centre()[0, 0] - x1) < 1e-6
 
 
 def test_tips_grip_harder():
@@ -189,7 +199,10 @@ def test_3d_cube_rests_on_its_contact_radius():
     assert world.pos.shape[0] == 3
     world.run(2000)
     assert world.pos[2, :, 0].min() == pytest.approx(0.5, abs=1e-6)       # bottom spheres touch the floor
-    assert np.abs(world.vel).max() < 1e-6
+    assert np.abs(world.vel).max() < FLOAT32_JITTER
+    settled = world.pos.copy()
+    world.run(2000)
+    assert np.abs(world.pos - settled).max() < 1e-6                         # at rest: it goes nowhere
     assert np.abs(world.spring_lengths()[:, 0] / world.rest[:, 0] - 1).max() < 1e-3
 
 

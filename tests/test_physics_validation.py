@@ -5,6 +5,8 @@ against a reference of the same engine at dt/4 with 20 sweeps; and the paper's
 literal setting, which must show the artefact these checks exist to catch.
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy import stats
@@ -78,6 +80,20 @@ def test_solver_specs_round_trip_and_bad_ones_are_refused():
     assert (custom.substeps, custom.iterations, custom.relax_iterations, custom.max_omega_h) == (3, 2, 1, 1.5)
     assert Solver.parse(custom.spec) == custom
     assert Solver.parse("substeps=1,iterations=5,relax=0") is Solver.named("paper")
-    for bad in ("fast", "substeps=0", "substeps=two", "sweeps=3", "cap=-1", "cap=nan"):
+    assert Solver.parse("substeps=4,iterations=2,relax=0,cap=2,precision=float32") is Solver.named("converged")
+    assert Solver.parse("precision=float32").precision == "float32"
+    for bad in ("fast", "substeps=0", "substeps=two", "sweeps=3", "cap=-1", "cap=nan", "precision=float16",
+                "precision=half"):
         with pytest.raises(ValueError):
             Solver.parse(bad)
+
+
+def test_float32_solves_what_float64_does():
+    """The default solver's float32 velocities and impulses against the same scheme in float64
+    (positions are float64 in both): the same gaits go the same way, to well within a metre."""
+    f64 = dataclasses.replace(Solver.named(DEFAULT_SOLVER), precision="float64", name=None)
+    for name in ("adult", "muscle 0.5"):
+        ours = v.random_gaits(DEFAULT_SOLVER, v.CONVERGENCE[name], 16, seed=5)
+        wide = v.random_gaits(f64, v.CONVERGENCE[name], 16, seed=5)
+        assert stats.spearmanr(ours["fitness"], wide["fitness"])[0] >= 0.95
+        assert np.median(np.abs(ours["fitness"] - wide["fitness"])) < 0.5

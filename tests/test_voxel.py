@@ -295,7 +295,8 @@ def test_global_damping_slows_a_free_lattice_exponentially():
     world.vel[0] = 1.0
     world.run(round(0.5 / voxel.DT))
     rate = 2 * voxel.GLOBAL_DAMPING * np.sqrt(voxel.YOUNG * voxel.VOXEL / voxel.VOXEL_MASS)
-    assert world.vel[0, :, 0].mean() == pytest.approx(np.exp(-rate * 0.5), rel=1e-6)
+    # float32 velocities: 1000 substeps of rounding (7e-6 measured; float64 is exact to 1e-15)
+    assert world.vel[0, :, 0].mean() == pytest.approx(np.exp(-rate * 0.5), rel=3e-5)
 
 
 # --- the closed-loop environment ---------------------------------------------------------

@@ -13,7 +13,13 @@ wiring of the muscles, solver settings), the :class:`Gait` that drives the
 motor channels, and the :class:`State` that the kernel advances in place.
 
 Data layout (structure of arrays, batch axis ``B`` last and contiguous, so
-that LLVM vectorises every inner loop over the batch):
+that LLVM vectorises every inner loop over the batch).  Arrays marked *real*
+are in the solver's precision, the dtype of ``State.impulse``: float32 (the
+default solver: the sweeps are bound by loads and stores, and float32 moves
+half the bytes in twice the lanes) or float64 (the paper's setting).  numba
+compiles one specialisation per precision from this source.  Positions, rest
+lengths and gaits are always float64: 500 m from the origin float32 would
+keep ~30 um, a tenth of a robot's motion in one substep.
 
 =================  ============  ===============================================
 field              shape         meaning
@@ -31,17 +37,17 @@ bounce_speed       float         approach speed (m/s) below which contacts do
 sliding_speed      float         tangential speed above which friction halves
 omega              float         gait angular frequency (rad/s)
 actuation_step     int           the gait's sines start at this control step
-inv_mass, mass     (N, B)        1/m and m of each particle
+inv_mass, mass     (N, B) real   1/m and m of each particle
 radius             (N, B)        contact radius (0 for point masses)
-mu                 (N, B)        static friction coefficient with the floor
-drag               (N, B)        velocity factor per substep (exp(-h c / m))
-gravity            (B,)          gravity magnitude (m/s^2) along -up
+mu                 (N, B) real   static friction coefficient with the floor
+drag               (N, B) real   velocity factor per substep (exp(-h c / m))
+gravity            (B,) real     gravity magnitude (m/s^2) along -up
 spring_a, spring_b (S,)          particle indices of each spring
 rigid              (S,)          True: a rigid link, relaxed without its bias
-gamma              (S, B)        softness 1/(h (c + h k)) (per substep h)
-soft_mass          (S, B)        1/(W + gamma), W = 1/m_a + 1/m_b
-bias_coef          (S, B)        h k gamma: turns length error into velocity bias
-link_mass          (S, B)        1/W, the rigid links' mass in the relax sweeps
+gamma              (S, B) real   softness 1/(h (c + h k)) (per substep h)
+soft_mass          (S, B) real   1/(W + gamma), W = 1/m_a + 1/m_b
+bias_coef          (S, B) real   h k gamma: turns length error into velocity bias
+link_mass          (S, B) real   1/W, the rigid links' mass in the relax sweeps
 act_spring         (M,)          index of each actuated spring (muscle)
 act_channel        (M, K)        the K channels that drive it
 act_rest0          (M, B)        rest = rest0 + sum_k gain[k] * channel[k]
@@ -56,10 +62,10 @@ cos, sin           (C, B)        cos(phase), sin(phase)
 noise_std          (B,)          motor-noise standard deviation
 noise_key          (B,)          uint64 key of each robot's motor-noise stream
 **State**
-pos, vel           D x (N, B)    particle positions / velocities, a tuple of one
-                                 array per axis; axis D-1 is up
+pos, vel           D x (N, B)    particle positions / velocities (real), a tuple
+                                 of one array per axis; axis D-1 is up
 rest               (S, B)        current rest length (muscles rewritten each step)
-impulse            (S, B)        accumulated impulse of the last substep,
+impulse            (S, B) real   accumulated impulse of the last substep,
                                  warm-starts the next one
 angle              (B,)          unwrapped body angle, updated every step
 heading            (2, B)        previous heading vector (track_nodes[0] - centre
@@ -157,6 +163,7 @@ def _unit_normal(key, counter):
 @njit(**_JIT)
 def _solve_contacts(pos, vel, sy, target_vn, friction, acc_n, acc_t):
     """One Gauss-Seidel sweep over the floor contacts of every particle."""
+    real = acc_n.dtype.type
     D = len(pos)
     up = D - 1
     N, B = pos[0].shape
@@ -165,7 +172,7 @@ def _solve_contacts(pos, vel, sy, target_vn, friction, acc_n, acc_t):
         for b in range(B):
             # normal impulse: never into the floor, never pulling
             li = -mass[n, b] * (vel[up][n, b] - target_vn[n, b])
-            new_n = max(acc_n[n, b] + li, 0.0)
+            new_n = max(acc_n[n, b] + li, real(0.0))
             vel[up][n, b] += (new_n - acc_n[n, b]) * inv_mass[n, b]
             acc_n[n, b] = new_n
             # Coulomb friction: tangential impulse within mu * normal impulse
@@ -177,12 +184,12 @@ def _solve_contacts(pos, vel, sy, target_vn, friction, acc_n, acc_t):
                 vel[0][n, b] += (t - acc_t[0, n, b]) * inv_mass[n, b]
                 acc_t[0, n, b] = t
             else:
-                norm2 = 0.0
+                norm2 = real(0.0)
                 for d in range(up):
                     t = acc_t[d, n, b] - mass[n, b] * vel[d][n, b]
                     norm2 += t * t
                 scale = limit / np.sqrt(norm2)   # inf or nan when norm2 == 0
-                scale = scale if scale < 1.0 else 1.0
+                scale = scale if scale < real(1.0) else real(1.0)
                 for d in range(up):
                     t = (acc_t[d, n, b] - mass[n, b] * vel[d][n, b]) * scale
                     vel[d][n, b] += (t - acc_t[d, n, b]) * inv_mass[n, b]
@@ -196,6 +203,7 @@ def _solve_springs(vel, sy, dirs, bias, impulse, relax):
     :param relax: rigid links are solved as pure velocity constraints (no
         position bias, no softness), the elastic springs as always.
     """
+    real = impulse.dtype.type
     D = len(vel)
     S, B = impulse.shape
     inv_mass, spring_a, spring_b = sy.inv_mass, sy.spring_a, sy.spring_b
@@ -205,7 +213,7 @@ def _solve_springs(vel, sy, dirs, bias, impulse, relax):
         e = spring_b[s]
         hard = relax and sy.rigid[s]
         for b in range(B):
-            cdot = 0.0
+            cdot = real(0.0)
             for d in range(D):
                 cdot += dirs[d, s, b] * (vel[d][e, b] - vel[d][a, b])
             if hard:
@@ -244,18 +252,20 @@ def simulate(sy, gait, state, step0, n_steps):
     T = sy.track_nodes.shape[0]
     h = sy.dt / sy.substeps
     inv_h = 1.0 / h
+    real = impulse.dtype.type      # the solver's precision (see the module docstring)
+    h_real = real(h)
     has_drag = False
     for n in range(N):
         for b in range(B):
             has_drag |= sy.drag[n, b] != 1.0
 
-    dirs = np.empty((D, S, B))
-    bias = np.empty((S, B))
+    dirs = np.empty((D, S, B), impulse.dtype)
+    bias = np.empty((S, B), impulse.dtype)
     channel = np.empty((C, B))
-    target_vn = np.zeros((N, B))
-    friction = np.zeros((N, B))
-    acc_n = np.zeros((N, B))
-    acc_t = np.zeros((D, N, B))
+    target_vn = np.zeros((N, B), impulse.dtype)
+    friction = np.zeros((N, B), impulse.dtype)
+    acc_n = np.zeros((N, B), impulse.dtype)
+    acc_t = np.zeros((D, N, B), impulse.dtype)
 
     for step in range(step0, step0 + n_steps):
         # --- actuation: channel values, then muscle rest lengths ------------
@@ -285,7 +295,7 @@ def simulate(sy, gait, state, step0, n_steps):
             vup = vel[up]
             for n in range(N):
                 for b in range(B):
-                    vup[n, b] -= h * sy.gravity[b]
+                    vup[n, b] -= h_real * sy.gravity[b]
             if has_drag:
                 for d in range(D):
                     vd = vel[d]
@@ -307,11 +317,11 @@ def simulate(sy, gait, state, step0, n_steps):
                     vn = vel[up][n, b]
                     bounces = (gap + h * vn <= 0.0) & (vn < -sy.bounce_speed)
                     target_vn[n, b] = -sy.restitution * vn if bounces else -gap * inv_h
-                    speed2 = 0.0
+                    speed2 = real(0.0)
                     for d in range(up):
                         speed2 += vel[d][n, b] * vel[d][n, b]
                     sliding = speed2 > sy.sliding_speed * sy.sliding_speed
-                    friction[n, b] = sy.mu[n, b] * (0.5 if sliding else 1.0)
+                    friction[n, b] = sy.mu[n, b] * real(0.5 if sliding else 1.0)
                     acc_n[n, b] = 0.0
                     for d in range(up):
                         acc_t[d, n, b] = 0.0
@@ -321,18 +331,23 @@ def simulate(sy, gait, state, step0, n_steps):
                 a = spring_a[s]
                 e = spring_b[s]
                 for b in range(B):
-                    length2 = 0.0
+                    # positions are float64, their difference is small: the solver's precision from here
+                    length2 = real(0.0)
                     for d in range(D):
-                        delta = pos[d][e, b] - pos[d][a, b]
+                        delta = real(pos[d][e, b] - pos[d][a, b])
                         length2 += delta * delta
                     length = np.sqrt(length2)
                     bias[s, b] = (length - rest[s, b]) * bias_coef[s, b]
-                    inv_length = 1.0 / length if length > 1e-12 else 0.0
+                    inv_length = real(1.0) / length if length > real(1e-12) else real(0.0)
+                    for d in range(D):
+                        dirs[d, s, b] = real(pos[d][e, b] - pos[d][a, b]) * inv_length
+                # warm start, in a loop of its own: it writes velocities, which
+                # the loop above would otherwise have to check against positions
+                for b in range(B):
                     pa = impulse[s, b] * inv_mass[a, b]
                     pe = impulse[s, b] * inv_mass[e, b]
                     for d in range(D):
-                        u = (pos[d][e, b] - pos[d][a, b]) * inv_length
-                        dirs[d, s, b] = u
+                        u = dirs[d, s, b]
                         vel[d][a, b] -= pa * u
                         vel[d][e, b] += pe * u
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+PRECISIONS = ("float64", "float32")
 
 @dataclass(frozen=True)
 class Solver:
@@ -31,6 +32,8 @@ class Solver:
     :param max_omega_h: springs whose natural frequency exceeds this many
         radians per substep are held at that frequency (their stiffness
         lowered to what the substep resolves); ``inf`` = never.
+    :param precision: ``"float64"`` or ``"float32"``: of velocities, impulses
+        and the springs' coefficients (positions are always float64).
     :param name: the preset's name, if it is one.
     """
 
@@ -38,6 +41,7 @@ class Solver:
     iterations: int = 5
     relax_iterations: int = 0
     max_omega_h: float = math.inf
+    precision: str = "float64"
     name: str | None = None
 
     def __post_init__(self):
@@ -47,6 +51,8 @@ class Solver:
                 raise ValueError(f"Solver.{key} must be an integer >= {low}, got {value!r}")
         if not (isinstance(self.max_omega_h, (int, float)) and self.max_omega_h > 0):   # NaN fails too
             raise ValueError(f"Solver.max_omega_h must be a number > 0 (radians a substep), got {self.max_omega_h!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"Solver.precision must be one of {PRECISIONS}, got {self.precision!r}")
 
     @property
     def sweeps(self) -> int:
@@ -55,9 +61,12 @@ class Solver:
 
     @property
     def settings(self) -> str:
-        """``"substeps=..,iterations=..,relax=..[,cap=..]"``, spelled out even for a preset."""
+        """``"substeps=..,iterations=..,relax=..[,cap=..][,precision=float32]"``, spelled out even
+        for a preset (the defaults, no cap and float64, are left out)."""
         spec = f"substeps={self.substeps},iterations={self.iterations},relax={self.relax_iterations}"
-        return spec if math.isinf(self.max_omega_h) else f"{spec},cap={self.max_omega_h:g}"
+        if not math.isinf(self.max_omega_h):
+            spec += f",cap={self.max_omega_h:g}"
+        return spec if self.precision == "float64" else f"{spec},precision={self.precision}"
 
     @property
     def spec(self) -> str:
@@ -70,11 +79,11 @@ class Solver:
             return SOLVERS[name]
         except KeyError:
             raise ValueError(f"unknown solver {name!r}; use one of {sorted(SOLVERS)} or "
-                             f"'substeps=N,iterations=N,relax=N,cap=X'") from None
+                             f"'substeps=N,iterations=N,relax=N,cap=X,precision=float32|float64'") from None
 
     @classmethod
     def parse(cls, spec) -> "Solver":
-        """A ``Solver``, a preset name, or ``"substeps=4,iterations=2,relax=0,cap=2"``."""
+        """A ``Solver``, a preset name, or ``"substeps=4,iterations=2,relax=0,cap=2,precision=float32"``."""
         if isinstance(spec, Solver):
             return spec
         if spec is None:
@@ -96,9 +105,14 @@ class Solver:
                 except ValueError:
                     raise ValueError(f"cannot read solver {spec!r}: cap must be a number (radians a substep)") from None
                 continue
+            if key == "precision":
+                if value.strip() not in PRECISIONS:
+                    raise ValueError(f"cannot read solver {spec!r}: precision must be one of {PRECISIONS}")
+                values["precision"] = value.strip()
+                continue
             if key not in keys or not value.strip().isdigit():
-                raise ValueError(f"cannot read solver {spec!r}: expected 'substeps=N,iterations=N,relax=N,cap=X' "
-                                 f"(any of them; N non-negative integers)")
+                raise ValueError(f"cannot read solver {spec!r}: expected 'substeps=N,iterations=N,relax=N,cap=X,"
+                                 f"precision=float32|float64' (any of them; N non-negative integers)")
             values[keys[key]] = int(value)
         solver = cls(**values)
         for preset in SOLVERS.values():       # a spelled-out preset gets its name
@@ -108,11 +122,14 @@ class Solver:
 
 
 SOLVERS = {
+    # the authors' engine is double precision
     "paper": Solver(substeps=1, iterations=5, relax_iterations=0, name="paper"),
     # chosen by measurement (python -m benchmarks.physics; README "Physics"): 4 substeps of 2
     # sweeps resolve every spring of the supported range but the rigid links of light robots,
-    # which the cap holds at 2 radians a substep (still >= 4x as stiff as their muscles)
-    "converged": Solver(substeps=4, iterations=2, relax_iterations=0, max_omega_h=2.0, name="converged"),
+    # which the cap holds at 2 radians a substep (still >= 4x as stiff as their muscles); float32
+    # halves the bytes the sweeps move, and passes the same validation against float64 references
+    "converged": Solver(substeps=4, iterations=2, relax_iterations=0, max_omega_h=2.0, precision="float32",
+                        name="converged"),
 }
 DEFAULT_SOLVER = "converged"
 

@@ -16,10 +16,10 @@ import numpy as np
 from devoevo_gym.physics.kernel import Gait, State, System, simulate
 from devoevo_gym.physics.solver import Solver, soft_constraint
 
-# Batches are padded to a multiple of this many lanes (float64 in a 256-bit
-# register, the width LLVM vectorises with here), so no lane runs through a
-# scalar remainder loop; fewer bodies than that are simulated unpadded.
-LANE_WIDTH = 4
+# Batches are padded to a multiple of the lanes of one 256-bit register (the
+# width LLVM vectorises with here: 8 in float32, 4 in float64), so no lane runs
+# through a scalar remainder loop; fewer bodies than that are simulated unpadded.
+REGISTER_BYTES = 32
 
 
 @dataclass
@@ -119,7 +119,7 @@ class World:
     """A batch of bodies of one topology, simulated together.
 
     Lanes ``0 .. n_bodies-1`` are the bodies given; a batch of at least
-    :data:`LANE_WIDTH` bodies is padded with copies of the first body up to a
+    :attr:`lane_width` bodies is padded with copies of the first body up to a
     multiple of it so the kernel runs full vector registers.  Padding lanes are
     simulated and ignored.  Lanes never interact: a body's trajectory is the
     same, bit for bit, whatever the batch it is simulated in.
@@ -151,7 +151,10 @@ class World:
                 raise ValueError("all bodies of a World must share one topology")
         self.solver = Solver.parse(solver)
         self.n_bodies = len(bodies)
-        width = self.n_bodies if self.n_bodies < LANE_WIDTH else -(-self.n_bodies // LANE_WIDTH) * LANE_WIDTH
+        real = np.dtype(self.solver.precision)     # of the velocity-level arrays (kernel docstring)
+        self.lane_width = REGISTER_BYTES // real.itemsize
+        lw = self.lane_width
+        width = self.n_bodies if self.n_bodies < lw else -(-self.n_bodies // lw) * lw
         lanes = bodies + [first] * (width - self.n_bodies)
         self.dt = float(dt)
         self.omega = float(omega)
@@ -181,7 +184,8 @@ class World:
         # self.stiffness is what the solver simulates (and World.energy counts)
         w = inv_mass[spring_a] + inv_mass[spring_b]
         self.stiffness = np.minimum(stack(lambda b: b.stiffness), (self.solver.max_omega_h / h) ** 2 / w)
-        gamma, soft_mass, bias_coef, link_mass = (np.ascontiguousarray(x) for x in soft_constraint(
+        # computed in float64, solved in the kernel's precision
+        gamma, soft_mass, bias_coef, link_mass = (np.ascontiguousarray(x, dtype=real) for x in soft_constraint(
             self.stiffness, self.damping_ratio, inv_mass[spring_a], inv_mass[spring_b], h))
         channels = np.asarray(first.muscle_channels, dtype=np.int64)
         act_channel = np.ascontiguousarray(channels[:, None] if channels.ndim == 1 else channels)
@@ -191,9 +195,10 @@ class World:
             relax_iterations=self.solver.relax_iterations, restitution=float(restitution),
             bounce_speed=float(bounce_speed), sliding_speed=float(sliding_speed),
             omega=self.omega, actuation_step=self.actuation_step,
-            inv_mass=inv_mass, mass=mass, radius=stack(lambda b: b.radius), mu=stack(lambda b: b.friction),
+            inv_mass=inv_mass.astype(real), mass=mass.astype(real), radius=stack(lambda b: b.radius),
+            mu=stack(lambda b: b.friction, real),
             # exact decay of v' = -(c / m) v over one substep
-            drag=stack(lambda b: np.exp(-h * b.drag / b.masses)), gravity=pad(gravity),
+            drag=stack(lambda b: np.exp(-h * b.drag / b.masses), real), gravity=pad(gravity, real),
             spring_a=spring_a, spring_b=spring_b, rigid=np.ascontiguousarray(first.rigid),
             gamma=gamma, soft_mass=soft_mass, bias_coef=bias_coef, link_mass=link_mass,
             act_spring=np.ascontiguousarray(first.muscle_springs, dtype=np.int64), act_channel=act_channel,
@@ -208,10 +213,10 @@ class World:
         tracked = self.system.track_nodes
         heading = pos[:, tracked[0]] - pos[:, tracked].mean(axis=1)
         self.pos = pos
-        self.vel = np.zeros_like(pos)
+        self.vel = np.zeros_like(pos, dtype=real)
         D = pos.shape[0]
         self.state = State(pos=tuple(self.pos[d] for d in range(D)), vel=tuple(self.vel[d] for d in range(D)),
-                           rest=stack(lambda b: b.rest), impulse=np.zeros((len(spring_a), width)),
+                           rest=stack(lambda b: b.rest), impulse=np.zeros((len(spring_a), width), real),
                            angle=np.zeros(width), heading=np.ascontiguousarray(heading[[0, up]]))
 
     # Arrays by name, for the envs and tests: views of the kernel's tuples.
@@ -258,7 +263,7 @@ class World:
 
     @property
     def width(self) -> int:
-        """Number of simulated lanes (the batch padded to LANE_WIDTH)."""
+        """Number of simulated lanes (the batch padded to a multiple of lane_width)."""
         return self.pos.shape[2]
 
     def set_gait(self, amplitude, phase, offset=None):
@@ -307,8 +312,8 @@ class World:
         n_steps = int(n_steps)
         if n_steps <= 0:
             return
-        registers = -(-self.width // LANE_WIDTH)
-        per_tile = -(-registers // self.threads) * LANE_WIDTH
+        registers = -(-self.width // self.lane_width)
+        per_tile = -(-registers // self.threads) * self.lane_width
         tiles = [(lo, min(lo + per_tile, self.width)) for lo in range(0, self.width, per_tile)]
         if len(tiles) == 1:
             simulate(self.system, self.gait, self.state, self.step, n_steps)
