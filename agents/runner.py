@@ -331,7 +331,9 @@ def run_state(run_dir) -> dict:
 
 
 def _config_document(config: RunConfig) -> dict:
-    return {"run": config.to_dict(), "devoevo_gym_version": devoevo_gym.__version__}
+    # the solver spelled out: a preset's settings may change between versions (as "converged" did)
+    return {"run": config.to_dict(), "solver_settings": Solver.parse(config.solver).settings,
+            "devoevo_gym_version": devoevo_gym.__version__}
 
 
 def _prepare(config: RunConfig, run_dir: Path, dim: int):
@@ -350,6 +352,14 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
                     f"the paper's path (mass and gravity s^3, stiffness s^2): start a new folder, or give "
                     f"linear-{stored['run']['schedule']} for the old path")
             stored["run"] = {"solver": "paper", **stored["run"]}
+        settings = Solver.parse(config.solver).settings
+        if stored["run"].get("solver") == config.solver and stored.get("solver_settings", (
+                # folders from before the settings were recorded: "paper" has not changed since
+                Solver.parse("paper").settings if config.solver == "paper" else None)) != settings:
+            raise records.RunFolderError(
+                f"{run_dir} was simulated with solver {config.solver!r} = "
+                f"{stored.get('solver_settings', 'its float64 settings of version 0.1')!r}; {config.solver!r} is now "
+                f"{settings!r}, and a run is never resumed on other physics: start a new folder")
         if stored["run"] != json.loads(json.dumps(config.to_dict())):
             diffs = [f"{k}: {stored['run'].get(k)!r} in the folder vs {v!r} now"
                      for k, v in config.to_dict().items() if stored["run"].get(k) != v]
