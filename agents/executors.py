@@ -16,10 +16,14 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from agents.records import RunFolderError
-from agents.runner import RunConfig, run_evolution, run_state
+from agents.runner import Evaluator, RunConfig, cohort_key, run_cohort, run_evolution, run_state
 from devoevo_gym.physics import set_threads
 
 POLL_S = 0.5
+# Runs that differ only in their seed are evaluated together, in cohorts of about this many lanes
+# a World (benchmarks.engine: a batch of 64 costs ~0.7x a batch of 20 per evaluation; 256 no
+# better than 64, its arrays leave L2).  Records do not depend on it.
+COHORT_LANES = 64
 
 
 def _exit_with_parent(parent_pid: int) -> None:
@@ -34,10 +38,29 @@ def _exit_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-def _run_task(config_dict: dict, run_dir: str, threads: int = 1) -> str:
+def _run_task(config_dicts: list, run_dirs: list, threads: int = 1) -> list:
+    """Run one cohort in this process; returns each run's error or None."""
     set_threads(threads)
-    run_evolution(RunConfig.from_dict(config_dict), run_dir)
-    return run_dir
+    return run_cohort([(RunConfig.from_dict(c), d) for c, d in zip(config_dicts, run_dirs)])
+
+
+def cohorts(tasks, lanes: int = COHORT_LANES) -> list[list]:
+    """Group the runs that differ only in their seed into cohorts of about ``lanes`` lanes
+    (at least one run each), ordered by their first run's place in ``tasks``."""
+    groups = {}
+    for index, (config, run_dir) in enumerate(tasks):
+        groups.setdefault(cohort_key(config), []).append((index, config, run_dir))
+    out = []
+    for group in groups.values():
+        evaluator = Evaluator(group[0][1])
+        try:
+            per_run = group[0][1].make_optimizer(evaluator.dim).evaluations_per_generation
+        finally:
+            evaluator.close()
+        size = max(1, int(lanes) // max(int(per_run), 1))
+        out += [group[i:i + size] for i in range(0, len(group), size)]
+    out.sort(key=lambda cohort: cohort[0][0])
+    return [[(config, run_dir) for _, config, run_dir in cohort] for cohort in out]
 
 
 class _Progress:
@@ -94,10 +117,13 @@ class _Progress:
 
 
 def run_many(tasks, executor: str = "local", workers: int = 1, address: str | None = None,
-             quiet: bool = False, threads: int = 1) -> list[Path]:
+             quiet: bool = False, threads: int = 1, cohort_lanes: int = COHORT_LANES) -> list[Path]:
     """Run every (RunConfig, run_dir) task; resumes those already started.
 
-    :param threads: threads each run simulates its batch in (records do not depend on it).
+    Runs that differ only in their seed go in cohorts of about ``cohort_lanes``
+    lanes (:func:`cohorts`), each cohort one task of the executor.
+
+    :param threads: threads each cohort simulates its batch in (records do not depend on it).
     :param executor: ``"local"`` (process pool; in-process for 1 worker) or ``"ray"``.
     :param workers: parallel runs (local), or CPUs of a new local Ray cluster.
     :param address: Ray cluster address (``ray.init(address=...)``); None
@@ -120,38 +146,43 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
             pending.append((config, run_dir))
     progress = _Progress(tasks, quiet)
     done = len(tasks) - len(pending) - len(failures)
+    groups = cohorts(pending, cohort_lanes) if pending else []
+
+    def finished_cohort(run_dirs, errors):
+        """Count a cohort's runs; a failed run does not stop the others (all are reported at the end)."""
+        nonlocal done
+        for run_dir, error in zip(run_dirs, errors):
+            if error is None:
+                done += 1
+            else:
+                failures.append((run_dir, error))
+
     try:
         if executor == "local" and workers == 1:
-            for config, run_dir in pending:
+            for cohort in groups:
                 last = [0.0]
 
                 def tick(*_):
                     if time.perf_counter() - last[0] > POLL_S:
                         last[0] = time.perf_counter()
                         progress.update(done)
-                try:
-                    run_evolution(config, run_dir, on_generation=tick)
-                    done += 1
-                except RunFolderError as exc:
-                    failures.append((run_dir, exc))
+                finished_cohort([d for _, d in cohort], run_cohort(cohort, on_generation=tick))
         elif executor == "local":
             with ProcessPoolExecutor(max_workers=int(workers), mp_context=get_context("spawn"),
                                      initializer=_exit_with_parent, initargs=(os.getpid(),)) as pool:
-                futures = {pool.submit(_run_task, c.to_dict(), d, threads): d for c, d in pending}
+                futures = {pool.submit(_run_task, [c.to_dict() for c, _ in cohort], [d for _, d in cohort], threads):
+                           [d for _, d in cohort] for cohort in groups}
                 waiting = set(futures)
                 while waiting:
                     finished, waiting = wait(waiting, timeout=POLL_S, return_when=FIRST_COMPLETED)
                     for f in finished:
-                        # a failed run does not stop the others; all failures are reported at the end
                         if f.exception() is not None:
-                            failures.append((futures[f], f.exception()))
+                            finished_cohort(futures[f], [f.exception()] * len(futures[f]))
                         else:
-                            done += 1
+                            finished_cohort(futures[f], f.result())
                     progress.update(done)
         else:
-            finished, failed = _run_ray(pending, workers, address, lambda n: progress.update(done + n), threads)
-            done += finished
-            failures += failed
+            _run_ray(groups, workers, address, finished_cohort, lambda: progress.update(done), threads)
     finally:
         progress.close(done)
     if failures:
@@ -160,8 +191,8 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
     return [Path(d) for _, d in tasks]
 
 
-def _run_ray(pending, workers, address, on_poll, threads=1):
-    """Run the tasks on Ray; returns (runs finished, [(run_dir, error)])."""
+def _run_ray(groups, workers, address, on_finished, on_poll, threads=1):
+    """Run the cohorts on Ray; ``on_finished(run_dirs, errors)`` as each ends."""
     try:
         import ray
     except ImportError:
@@ -176,18 +207,18 @@ def _run_ray(pending, workers, address, on_poll, threads=1):
                      _node_ip_address="127.0.0.1")
     try:
         remote = ray.remote(num_cpus=threads)(_run_task)
-        refs = {remote.remote(c.to_dict(), d, threads): d for c, d in pending}
-        waiting, finished, failures = list(refs), 0, []
+        refs = {remote.remote([c.to_dict() for c, _ in cohort], [d for _, d in cohort], threads):
+                [d for _, d in cohort] for cohort in groups}
+        waiting = list(refs)
         while waiting:
             ready, waiting = ray.wait(waiting, num_returns=len(waiting), timeout=POLL_S)
             for r in ready:
                 try:
-                    ray.get(r)
-                    finished += 1
+                    errors = ray.get(r)
                 except Exception as exc:  # noqa: BLE001  (RayTaskError wraps the run's own error)
-                    failures.append((refs[r], getattr(exc, "cause", None) or exc))
-            on_poll(finished)
-        return finished, failures
+                    errors = [getattr(exc, "cause", None) or exc] * len(refs[r])
+                on_finished(refs[r], errors)
+            on_poll()
     finally:
         if started_here:
             ray.shutdown()

@@ -189,14 +189,76 @@ def run_evolution(config: RunConfig, run_dir, on_generation=None) -> Path:
     :param on_generation: optional callback ``(generation, best_fitness, evaluations)``.
     :raises RunFolderError: if the folder holds another config or corrupt files.
     """
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    # held until the run returns; if the process dies, the kernel releases it with the file
-    lock = _lock(run_dir)
+    error = run_cohort([(config, run_dir)], on_generation)[0]
+    if error is not None:
+        raise error
+    return Path(run_dir)
+
+
+def cohort_key(config: RunConfig) -> str:
+    """Runs with the same key differ only in their seed: they can share one batched evaluation."""
+    return json.dumps({**config.to_dict(), "seed": None}, sort_keys=True)
+
+
+def run_cohort(tasks, on_generation=None) -> list:
+    """Run (or resume) several runs that differ only in their seed, in lockstep.
+
+    Each generation, the populations of every run at that generation are
+    evaluated in one batched call (one World of all their lanes: a batch of 60
+    runs about 1.4x faster per evaluation than one of 20).  Lanes never
+    interact and each run keeps its own motor-noise seeds, so every run's
+    records are the same, bit for bit, as when it runs alone.  Each run has its
+    own folder, lock, checkpoints and records.
+
+    :param tasks: ``(RunConfig, run_dir)`` pairs with one :func:`cohort_key`.
+    :param on_generation: optional callback ``(generation, best_fitness, evaluations)`` after
+        each run's generation.
+    :returns: for each task, None or the :class:`RunFolderError` that stopped it (the
+        others run on).
+    """
+    tasks = [(config, Path(run_dir)) for config, run_dir in tasks]
+    if len({cohort_key(config) for config, _ in tasks}) > 1:
+        raise ValueError("the runs of a cohort must differ only in their seed")
+    errors, runs, locks = [None] * len(tasks), [], []
+    evaluator = Evaluator(tasks[0][0])
     try:
-        return _run_locked(config, run_dir, on_generation)
+        for i, (config, run_dir) in enumerate(tasks):
+            try:
+                run_dir.mkdir(parents=True, exist_ok=True)
+                # held until the run returns; if the process dies, the kernel releases it with the file
+                locks.append(_lock(run_dir))
+                runs.append((i, _Run(config, run_dir, evaluator.dim)))
+            except records.RunFolderError as exc:
+                errors[i] = exc
+        while True:
+            active = [(i, run) for i, run in runs if run.active]
+            if not active:
+                break
+            generation = min(run.generation for _, run in active)
+            group = [run for _, run in active if run.generation == generation]
+            genotypes = [run.optimizer.ask() for run in group]
+            # each run's lanes get the noise seeds they would get alone (the vector env seeds lane j
+            # of a run with its generation's noise seed + j)
+            seeds = [noise_seed(run.config.seed, generation) + j for run, g in zip(group, genotypes)
+                     for j in range(len(g))]
+            t0 = time.perf_counter()
+            fitness, info, morphology = evaluator.evaluate(np.concatenate(genotypes), generation, seeds)
+            seconds = time.perf_counter() - t0
+            lanes = np.cumsum([0] + [len(g) for g in genotypes])
+            for k, run in enumerate(group):
+                part = slice(lanes[k], lanes[k + 1])
+                run.tell(genotypes[k], fitness[part], {key: np.asarray(v)[part] for key, v in info.items()},
+                         morphology, seconds * len(genotypes[k]) / lanes[-1])
+                if on_generation is not None:
+                    on_generation(generation, float(fitness[part].max()), run.evaluations)
+        for _, run in runs:
+            if run.config.adult_reevaluation and not (run.run_dir / records.ADULT_REEVALUATION).exists():
+                _reevaluate_on_adult(run.config, run.run_dir)
     finally:
-        lock.close()
+        evaluator.close()
+        for lock in locks:
+            lock.close()
+    return errors
 
 
 def _lock(run_dir: Path):
@@ -211,52 +273,49 @@ def _lock(run_dir: Path):
     return handle
 
 
-def _run_locked(config: RunConfig, run_dir: Path, on_generation) -> Path:
-    evaluator = Evaluator(config)
-    start_generation, optimizer, chunks, stopped = _prepare(config, run_dir, evaluator.dim)
-    rows = records.empty_rows()
-    first = start_generation
-    eval_time, wall_start, last_progress = 0.0, time.perf_counter(), 0.0
-    evaluations = 0
-    try:
-        for generation in range(start_generation, config.generations + 1):
-            if stopped:
-                break
-            genotypes = optimizer.ask()
-            t0 = time.perf_counter()
-            fitness, info, morphology = evaluator.evaluate(genotypes, generation, noise_seed(config.seed, generation))
-            eval_time += time.perf_counter() - t0
-            optimizer.tell(genotypes, fitness)
-            evaluations += len(genotypes)
-            stopped = _jsonable(optimizer.stop())
-            _append_rows(rows, config.seed, generation, optimizer.member_ids, optimizer.parent_ids,
-                         genotypes, fitness, info, morphology)
-            if on_generation is not None:
-                on_generation(generation, float(fitness.max()), evaluations)
-            now = time.perf_counter()
-            last = generation == config.generations or bool(stopped)
-            if now - last_progress > PROGRESS_EVERY_S or last:
-                records.write_json_atomic(run_dir / records.PROGRESS, {
-                    "generation": generation, "generations": config.generations,
-                    "best_fitness": float(fitness.max()), "evaluations": evaluations,
-                    "evaluations_per_generation": int(optimizer.evaluations_per_generation)})
-                last_progress = now
-            if generation % config.checkpoint_every == 0 or last:
-                chunks.append(records.write_chunk(run_dir, rows, first, generation))
-                checkpoint = {"generation": generation, "optimizer": optimizer.state_dict(), "records": chunks}
-                if stopped:
-                    checkpoint["stopped"] = stopped
-                records.write_json_atomic(run_dir / records.CHECKPOINT, checkpoint)
-                wall = time.perf_counter() - wall_start
-                records.append_log(run_dir, {"generation": generation, "wall_s": round(wall, 4),
-                                             "evaluation_s": round(eval_time, 4), "evaluations": evaluations,
-                                             "time": time.time()})
-                rows, first = records.empty_rows(), generation + 1
-    finally:
-        evaluator.close()
-    if config.adult_reevaluation and not (run_dir / records.ADULT_REEVALUATION).exists():
-        _reevaluate_on_adult(config, run_dir)
-    return run_dir
+class _Run:
+    """One run in the generation loop: its optimiser, and its records, progress and checkpoints."""
+
+    def __init__(self, config: RunConfig, run_dir: Path, dim: int):
+        self.config, self.run_dir = config, run_dir
+        self.generation, self.optimizer, self.chunks, self.stopped = _prepare(config, run_dir, dim)
+        self.rows, self.first = records.empty_rows(), self.generation
+        self.eval_time, self.wall_start, self.last_progress = 0.0, time.perf_counter(), 0.0
+        self.evaluations = 0
+
+    @property
+    def active(self) -> bool:
+        return not self.stopped and self.generation <= self.config.generations
+
+    def tell(self, genotypes, fitness, info, morphology, eval_seconds: float):
+        """Record this generation's evaluation; checkpoint when it is time; move to the next."""
+        config, optimizer, generation = self.config, self.optimizer, self.generation
+        self.eval_time += eval_seconds
+        optimizer.tell(genotypes, fitness)
+        self.evaluations += len(genotypes)
+        self.stopped = _jsonable(optimizer.stop())
+        _append_rows(self.rows, config.seed, generation, optimizer.member_ids, optimizer.parent_ids,
+                     genotypes, fitness, info, morphology)
+        now = time.perf_counter()
+        last = generation == config.generations or bool(self.stopped)
+        if now - self.last_progress > PROGRESS_EVERY_S or last:
+            records.write_json_atomic(self.run_dir / records.PROGRESS, {
+                "generation": generation, "generations": config.generations,
+                "best_fitness": float(fitness.max()), "evaluations": self.evaluations,
+                "evaluations_per_generation": int(optimizer.evaluations_per_generation)})
+            self.last_progress = now
+        if generation % config.checkpoint_every == 0 or last:
+            self.chunks.append(records.write_chunk(self.run_dir, self.rows, self.first, generation))
+            checkpoint = {"generation": generation, "optimizer": optimizer.state_dict(), "records": self.chunks}
+            if self.stopped:
+                checkpoint["stopped"] = self.stopped
+            records.write_json_atomic(self.run_dir / records.CHECKPOINT, checkpoint)
+            wall = time.perf_counter() - self.wall_start
+            records.append_log(self.run_dir, {"generation": generation, "wall_s": round(wall, 4),
+                                              "evaluation_s": round(self.eval_time, 4),
+                                              "evaluations": self.evaluations, "time": time.time()})
+            self.rows, self.first = records.empty_rows(), generation + 1
+        self.generation += 1
 
 
 def _reevaluate_on_adult(config: RunConfig, run_dir: Path) -> None:

@@ -15,9 +15,9 @@ import pytest
 from agents import records
 from agents.base import mirror
 from agents.cli import main as cli_main
-from agents.executors import run_many
+from agents.executors import cohorts, run_many
 from agents.mu_lambda import MuLambdaES
-from agents.runner import RunConfig, run_evolution, run_state
+from agents.runner import RunConfig, run_cohort, run_evolution, run_state
 
 # short episodes (settling + 2.6 s of gait) keep these tests quick
 FAST = {"episode_time": 12.0}
@@ -263,6 +263,37 @@ def test_threads_do_not_change_records(tmp_path):
         run_many(task, threads=n, quiet=True)
     one, two = (records.load_records(tmp_path / f"t{n}").drop(columns="condition") for n in (1, 2))
     pd.testing.assert_frame_equal(one, two)
+
+
+def test_cohorts_give_each_run_its_solo_records(tmp_path):
+    """Seeds evaluated together in one World (a cohort) record what they record alone, bit for
+    bit, including one that resumes from a checkpoint the others are past."""
+    seeds = (1, 2, 3)
+
+    def tasks(folder):
+        return [(fast_config(seed=s, generations=4), tmp_path / folder / f"seed_{s:04d}") for s in seeds]
+
+    run_many(tasks("solo"), quiet=True, cohort_lanes=1)                    # one run a cohort
+    together = tasks("together")
+    run_evolution(*together[1])                                              # seed 2 done first,
+    checkpoint = json.loads((together[1][1] / records.CHECKPOINT).read_text())
+    assert checkpoint["generation"] == 4
+    run_many(together[:1], quiet=True)                                       # seed 1 too
+    assert [len(c) for c in cohorts(together)] == [3]
+    run_cohort(together)                                                     # then all three
+    solo, cohort = (records.load_records(tmp_path / f).drop(columns="condition") for f in ("solo", "together"))
+    pd.testing.assert_frame_equal(solo, cohort)
+
+
+def test_cohorts_group_runs_that_differ_only_in_their_seed(tmp_path):
+    a = [(fast_config(seed=s), tmp_path / "a" / f"seed_{s:04d}") for s in range(1, 6)]
+    b = [(fast_config(seed=s, schedule="mass:0.5@2"), tmp_path / "b" / f"seed_{s:04d}") for s in range(1, 6)]
+    tasks = [t for pair in zip(a, b) for t in pair]                      # seed by seed, as experiment files
+    groups = cohorts(tasks, lanes=10)                                    # 2+3: 5 lanes a run, 2 runs a cohort
+    assert [[c.seed for c, _ in g] for g in groups] == [[1, 2], [1, 2], [3, 4], [3, 4], [5], [5]]
+    assert [g[0][0].schedule for g in groups[:2]] == ["adult", "mass:0.5@2"]
+    with pytest.raises(ValueError, match="differ only in their seed"):
+        run_cohort([a[0], b[1]])
 
 
 @pytest.mark.slow
