@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 
 from agents import experiment
+from agents.executors import COHORT_LANES
 from agents.records import RunFolderError
 from devoevo_gym.development import parse_generational
 
@@ -59,7 +60,8 @@ def cmd_evolve(args) -> int:
                                            solver=args.solver)
         dirs = [out]
     figure = experiment.evolve(tasks, dirs, out, executor=args.executor, workers=args.workers,
-                               address=args.address, quiet=args.quiet, threads=args.threads)
+                               address=args.address, quiet=args.quiet, threads=args.threads,
+                               cohort_lanes=args.cohort_lanes)
     print(f"records: {', '.join(str(d) for d in dirs)}\nfigure: {figure}")
     return 0
 
@@ -168,6 +170,10 @@ def build_parser() -> argparse.ArgumentParser:
     evolve.add_argument("--workers", type=_positive_int, default=1, help="parallel runs")
     evolve.add_argument("--threads", type=_positive_int, default=1,
                         help="threads per run, over tiles of its batch (same records whatever the number)")
+    evolve.add_argument("--cohort-lanes", type=_positive_int, default=COHORT_LANES,
+                        help=f"runs differing only in their seed are evaluated together, about this many "
+                             f"lanes a batch (default {COHORT_LANES}; 1 = each run alone, to spread runs over "
+                             f"more CPUs than there are cohorts); same records whatever the number")
     evolve.add_argument("--executor", choices=["local", "ray"], default="local")
     evolve.add_argument("--address", help="Ray cluster address (default: start a local one)")
     evolve.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -19,6 +19,7 @@ from pathlib import Path
 import gymnasium as gym
 
 from agents import records
+from agents.executors import COHORT_LANES
 from agents.plugins import resolve_env_id
 from agents.runner import RunConfig, resolve_optimizer, run_state
 from devoevo_gym.development import parse_schedule
@@ -153,12 +154,13 @@ def experiment_tasks(spec: dict, out=None):
 
 
 def evolve(tasks, dirs, out, executor: str = "local", workers: int = 1, address=None, quiet: bool = False,
-           threads: int = 1) -> Path:
+           threads: int = 1, cohort_lanes: int = COHORT_LANES) -> Path:
     """Run (or resume) the tasks, then draw every condition's fitness into ``out/_figures/fitness.png``."""
     from agents.analysis import plot_fitness
     from agents.executors import run_many
 
-    run_many(tasks, executor=executor, workers=workers, address=address, quiet=quiet, threads=threads)
+    run_many(tasks, executor=executor, workers=workers, address=address, quiet=quiet, threads=threads,
+             cohort_lanes=cohort_lanes)
     return plot_fitness(dirs, Path(out) / "_figures" / "fitness.png")     # "_": skipped by Parquet readers
 
 

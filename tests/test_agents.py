@@ -317,6 +317,7 @@ def test_identical_records_across_executors(tmp_path):
     (["--population", "5x15"], "PARENTS\\+CHILDREN"),
     (["--population", "0+15"], "at least 1 parent"),
     (["--generations", "-3"], "positive integer"),
+    (["--cohort-lanes", "0"], "positive integer"),
     (["--executor", "slurm"], "invalid choice"),
     # each optimiser says what it cannot mean by --population
     (["--optimizer", "afpo", "--population", "5+15"], "afpo takes --population as the number of survivors"),
