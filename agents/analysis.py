@@ -690,14 +690,28 @@ def voxel_report(condition_dirs, out, development_end=None, reference=None) -> P
 
 # --- the report ------------------------------------------------------------------------
 
-def report(condition_dirs, out) -> Path:
-    """Every figure (PNG and SVG) and ``report.md``, a table of final fitness per condition."""
+def report(condition_dirs, out, at: int | None = None) -> Path:
+    """Every figure (PNG and SVG) and ``report.md``, a table of final fitness per condition.
+
+    :param at: report the runs as of this generation (e.g. the end of development, or a
+        study still running): generations after it are left out, and so are the runs that
+        have not reached it yet (the report lists them).
+    """
     out = Path(out)
     frame = load_records(*condition_dirs)
+    behind = []
+    if at is not None:
+        if isinstance(at, bool) or not isinstance(at, (int, np.integer)) or at < 1:
+            raise ValueError(f"at must be a generation >= 1, got {at!r}")
+        reached = frame.groupby(["condition", "seed"]).generation.transform("max") >= at
+        behind = sorted({(c, int(s)) for c, s in frame.loc[~reached, ["condition", "seed"]].itertuples(index=False)})
+        frame = frame[reached & (frame.generation <= at)]
+        if frame.empty:
+            raise ValueError(f"no run has reached generation {at} yet")
     final = final_fitness(frame)
     # evo-devo conditions: final fitness is that of their re-evaluation on the adult robot
     reevaluated = []
-    for d in condition_dirs:
+    for d in condition_dirs if at is None else []:       # re-evaluations are of the last generations
         try:
             adult = load_records(d, adult_reevaluation=True)
         except FileNotFoundError:
@@ -722,7 +736,11 @@ def report(condition_dirs, out) -> Path:
     for name, fig in figures.items():
         _save(fig, out, name)
     conditions = list(dict.fromkeys(final.condition))
-    lines = ["# devoevo report", "",
+    as_of = "" if at is None else (
+        f" As of generation {at}: later generations are left out"
+        + (f"; {len(behind)} runs have not reached it and are left out too "
+           f"({', '.join(f'{c} seed {s}' for c, s in behind)})." if behind else "."))
+    lines = ["# devoevo report" + ("" if at is None else f", generation {at}"), "",
              f"Final fitness: mean of the {FINAL_BEST} best fitnesses of the last {FINAL_WINDOW} generations "
              f"of each run; 99 % CI of the mean over runs; p: paired Wilcoxon signed-rank test against "
              f"`{conditions[0]}` on common seeds (Shapiro-Wilk p of the differences alongside); "
@@ -731,7 +749,7 @@ def report(condition_dirs, out) -> Path:
              f"population; r: Pearson correlation of the champion's genealogy distance and its fitness "
              f"over the runs (Fig. 5D)."
              + (f" Evo-devo conditions ({', '.join(reevaluated)}): their last {FINAL_WINDOW} generations "
-                f"re-evaluated on the adult robot." if reevaluated else ""), "",
+                f"re-evaluated on the adult robot." if reevaluated else "") + as_of, "",
              "| condition | runs | generations | final fitness (mean ± 99 % CI) | median | p vs first | "
              "Shapiro p | rolling | genealogy distance | r (genealogy, fitness) |",
              "|---|---|---|---|---|---|---|---|---|---|"]

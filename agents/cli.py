@@ -79,7 +79,7 @@ def cmd_plot(args) -> int:
 
 
 def cmd_report(args) -> int:
-    print(f"report: {experiment.report(args.dirs, args.out)}")
+    print(f"report: {experiment.report(args.dirs, args.out, at=args.at)}")
     return 0
 
 
@@ -193,6 +193,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("dirs", nargs="+", help="condition folders (as evolve --out wrote them) or an experiment folder; "
                                              "the first condition is the reference of the paired tests")
     rep.add_argument("--out", default="report")
+    rep.add_argument("--at", type=_positive_int, default=None, metavar="GENERATION",
+                     help="as of this generation (the end of development, or a study still running): later "
+                          "generations and the runs not there yet are left out")
     rep.set_defaults(func=cmd_report)
 
     replay = sub.add_parser("replay", help="film the best member of a run's generation")

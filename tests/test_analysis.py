@@ -213,6 +213,15 @@ def test_report_on_a_tiny_real_run(tmp_path):
         assert f"({name}.png)" in report
     assert "| adult | 3 | 3 |" in report and "| mass0.125 | 3 | 3 |" in report
     assert cli_main(["report", str(tmp_path / "nothing"), "--out", str(tmp_path / "r2")]) == 2
+    # as of generation 2 (the end of development): a run that has not got there is left out, and said so
+    short = ["--generations", "1", "--seeds", "4", "--population", "1+2", "--episode-time", "12", "--quiet"]
+    assert cli_main(["evolve", "--schedule", "adult", "--out", str(tmp_path / "adult")] + short) == 0
+    assert cli_main(["report", str(tmp_path / "adult"), str(tmp_path / "mass0.125"), "--at", "2",
+                     "--out", str(tmp_path / "at2")]) == 0
+    at2 = (tmp_path / "at2" / "report.md").read_text()
+    assert "| adult | 3 | 2 |" in at2 and "| mass0.125 | 3 | 2 |" in at2
+    assert "As of generation 2" in at2 and "adult seed 4" in at2
+    assert cli_main(["report", str(tmp_path / "adult"), "--at", "9", "--out", str(tmp_path / "at9")]) == 2
 
 
 def test_evo_devo_growth_within_an_episode():
