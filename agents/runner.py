@@ -204,8 +204,8 @@ def run_cohort(tasks, on_generation=None) -> list:
     """Run (or resume) several runs that differ only in their seed, in lockstep.
 
     Each generation, the populations of every run at that generation are
-    evaluated in one batched call (one World of all their lanes: a batch of 60
-    runs about 1.4x faster per evaluation than one of 20).  Lanes never
+    evaluated in one batched call (one World of all their lanes: 3 runs of
+    5 + 15 measured 1.3x faster per evaluation than one).  Lanes never
     interact and each run keeps its own motor-noise seeds, so every run's
     records are the same, bit for bit, as when it runs alone.  Each run has its
     own folder, lock, checkpoints and records.
@@ -217,6 +217,8 @@ def run_cohort(tasks, on_generation=None) -> list:
         others run on).
     """
     tasks = [(config, Path(run_dir)) for config, run_dir in tasks]
+    if not tasks:
+        return []
     if len({cohort_key(config) for config, _ in tasks}) > 1:
         raise ValueError("the runs of a cohort must differ only in their seed")
     errors, runs, locks = [None] * len(tasks), [], []

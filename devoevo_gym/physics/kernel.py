@@ -19,7 +19,7 @@ default solver: the sweeps are bound by loads and stores, and float32 moves
 half the bytes in twice the lanes) or float64 (the paper's setting).  numba
 compiles one specialisation per precision from this source.  Positions, rest
 lengths and gaits are always float64: 500 m from the origin float32 would
-keep ~30 um, a tenth of a robot's motion in one substep.
+keep ~30 um, a fortieth of what a robot walking 1 m/s moves in a substep.
 
 =================  ============  ===============================================
 field              shape         meaning
