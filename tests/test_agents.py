@@ -460,3 +460,23 @@ def test_the_full_scale_experiment_file_reads_as_the_paper(tmp_path):
     assert {c.generations for c in configs} == {4000} and {c.solver for c in configs} == {"converged"}
     assert {c.optimizer_kwargs["mu"] for c in configs} == {5} and {c.optimizer_kwargs["lam"] for c in configs} == {15}
     assert sorted({c.seed for c in configs}) == list(range(1, 101))
+
+
+def test_the_science_study_file_is_issue_14s_design(tmp_path):
+    """examples/science.toml: 7 conditions on 20 paired seeds, the paper's solver side by side,
+    taken seed by seed so a study stopped part-way holds complete pairs."""
+    from agents.experiment import experiment_tasks, load_experiment
+
+    tasks, dirs, _ = experiment_tasks(load_experiment(Path(__file__).parents[1] / "examples" / "science.toml"),
+                                      tmp_path)
+    assert [d.name for d in dirs] == ["adult", "muscle0.5", "mass0.125", "stiffness4", "paper-adult",
+                                      "paper-muscle0.5", "paper-mass0.125"]
+    assert len(tasks) == 140 and {c.generations for c, _ in tasks} == {1000}
+    solvers = {d.parent.name: c.solver for c, d in tasks}
+    assert solvers["muscle0.5"] == "converged" and solvers["paper-muscle0.5"] == "paper"
+    schedules = {d.parent.name: c.schedule for c, d in tasks}
+    assert schedules["paper-muscle0.5"] == schedules["muscle0.5"] == "muscle:0.5@500"
+    assert [c.seed for c, _ in tasks[:7]] == [1] * 7 and [c.seed for c, _ in tasks[7:14]] == [2] * 7
+    # cohorts of 3 seeds of one condition, still seed by seed
+    groups = cohorts(tasks)
+    assert [len(g) for g in groups[:7]] == [3] * 7 and [c.seed for c, _ in groups[0]] == [1, 2, 3]
