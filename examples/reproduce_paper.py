@@ -6,7 +6,7 @@ Adult evolution vs. the developmental muscle model (size 0.5 -> 1, stiffness
 s^2, mass s^3) with the paper's fast-development setting (population 2 + 5,
 Figure 7C), development over the first half of the run, paired seeds, on the
 converged solver.  The paper runs 100 seeds x 4000 generations (development
-2000, population 5+15); this default took 95 minutes on 2 busy cores.  Runs
+2000, population 5+15); this default took 21 minutes on 2 busy cores.  Runs
 resume if interrupted.  Writes the report (figures and report.md) to
 docs/reproduction/.
 """
