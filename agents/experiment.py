@@ -19,7 +19,7 @@ from pathlib import Path
 import gymnasium as gym
 
 from agents import records
-from agents.executors import COHORT_LANES
+from agents.executors import COHORT_LANES, run_many
 from agents.plugins import resolve_env_id
 from agents.runner import RunConfig, resolve_optimizer, run_state
 from devoevo_gym.development import parse_schedule
@@ -157,7 +157,6 @@ def evolve(tasks, dirs, out, executor: str = "local", workers: int = 1, address=
            threads: int = 1, cohort_lanes: int = COHORT_LANES) -> Path:
     """Run (or resume) the tasks, then draw every condition's fitness into ``out/_figures/fitness.png``."""
     from agents.analysis import plot_fitness
-    from agents.executors import run_many
 
     run_many(tasks, executor=executor, workers=workers, address=address, quiet=quiet, threads=threads,
              cohort_lanes=cohort_lanes)

@@ -229,15 +229,15 @@ def run_cohort(tasks, on_generation=None) -> list:
                 run_dir.mkdir(parents=True, exist_ok=True)
                 # held until the run returns; if the process dies, the kernel releases it with the file
                 locks.append(_lock(run_dir))
-                runs.append((i, _Run(config, run_dir, evaluator.dim)))
+                runs.append(_Run(config, run_dir, evaluator.dim))
             except records.RunFolderError as exc:
                 errors[i] = exc
         while True:
-            active = [(i, run) for i, run in runs if run.active]
+            active = [run for run in runs if run.active]
             if not active:
                 break
-            generation = min(run.generation for _, run in active)
-            group = [run for _, run in active if run.generation == generation]
+            generation = min(run.generation for run in active)
+            group = [run for run in active if run.generation == generation]
             genotypes = [run.optimizer.ask() for run in group]
             # each run's lanes get the noise seeds they would get alone (the vector env seeds lane j
             # of a run with its generation's noise seed + j)
@@ -253,7 +253,7 @@ def run_cohort(tasks, on_generation=None) -> list:
                          morphology, seconds * len(genotypes[k]) / lanes[-1])
                 if on_generation is not None:
                     on_generation(generation, float(fitness[part].max()), run.evaluations)
-        for _, run in runs:
+        for run in runs:
             if run.config.adult_reevaluation and not (run.run_dir / records.ADULT_REEVALUATION).exists():
                 _reevaluate_on_adult(run.config, run.run_dir)
     finally:
@@ -413,13 +413,13 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
                     f"the paper's path (mass and gravity s^3, stiffness s^2): start a new folder, or give "
                     f"linear-{stored['run']['schedule']} for the old path")
             stored["run"] = {"solver": "paper", **stored["run"]}
-        settings = Solver.parse(config.solver).settings
-        if stored["run"].get("solver") == config.solver and stored.get("solver_settings", (
-                # folders from before the settings were recorded: "paper" has not changed since
-                Solver.parse("paper").settings if config.solver == "paper" else None)) != settings:
+        settings, recorded = Solver.parse(config.solver).settings, stored.get("solver_settings")
+        if recorded is None and stored["run"]["solver"] == "paper":
+            recorded = Solver.parse("paper").settings     # not recorded before 0.2; "paper" has not changed
+        if stored["run"]["solver"] == config.solver and recorded != settings:
             raise records.RunFolderError(
                 f"{run_dir} was simulated with solver {config.solver!r} = "
-                f"{stored.get('solver_settings', 'its float64 settings of version 0.1')!r}; {config.solver!r} is now "
+                f"{recorded or 'its float64 settings of version 0.1'!r}; {config.solver!r} is now "
                 f"{settings!r}, and a run is never resumed on other physics: start a new folder")
         if stored["run"] != json.loads(json.dumps(config.to_dict())):
             diffs = [f"{k}: {stored['run'].get(k)!r} in the folder vs {v!r} now"
