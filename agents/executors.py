@@ -15,6 +15,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from pathlib import Path
 
+from agents import records
 from agents.records import RunFolderError
 from agents.runner import Evaluator, RunConfig, cohort_key, run_cohort, run_evolution, run_state
 from devoevo_gym.physics import set_threads
@@ -68,13 +69,17 @@ class _Progress:
 
     The rate in evaluations/s counts each run's generations since the bar
     started at what its optimiser says a generation costs (in ``_progress.json``).
+    A run counts from its checkpoint until it writes progress again: generations
+    past the checkpoint that a killed run had reached are done over, and counting
+    them would make the bar run backwards (a negative rate) on resume.
     """
 
     def __init__(self, tasks, quiet: bool):
         self.tasks = tasks
         self.start = time.perf_counter()
+        self.started_at = time.time()  # wall clock, to compare with file times
         self.bar = None
-        self.initial_generations = [self._state(c, d)[0] for c, d in tasks]
+        self.initial_generations = [self._state(c, d, self.started_at)[0] for c, d in tasks]
         self.initial = sum(self.initial_generations)
         if not quiet:
             from tqdm.auto import tqdm
@@ -83,14 +88,17 @@ class _Progress:
                             dynamic_ncols=True, desc="evolve", smoothing=0.1)
 
     @staticmethod
-    def _state(config, run_dir):
+    def _state(config, run_dir, since):
         """(generations done, best fitness or None, evaluations per generation or None) of a run."""
         try:
             state = run_state(run_dir)
         except Exception:  # noqa: BLE001  (a folder being written: counted next time)
             return 0, None, None
+        progress_file = Path(run_dir) / records.PROGRESS
+        fresh = progress_file.exists() and progress_file.stat().st_mtime >= since
+        reached = state["generation"] if fresh else state["checkpointed"]
         # a run its optimiser stopped early counts as all its generations
-        done = config.generations if state["stopped"] else min(state["generation"], config.generations)
+        done = config.generations if state["stopped"] else min(reached, config.generations)
         return done, state["best_fitness"], state["evaluations_per_generation"]
 
     def update(self, runs_done: int):
@@ -98,7 +106,7 @@ class _Progress:
             return
         done, best, evaluations = 0, [], 0
         for (config, run_dir), initial in zip(self.tasks, self.initial_generations):
-            generations, fitness, per_generation = self._state(config, run_dir)
+            generations, fitness, per_generation = self._state(config, run_dir, self.started_at)
             done += generations
             if fitness is not None:
                 best.append(fitness)

@@ -411,16 +411,23 @@ def test_progress_rate_uses_what_the_optimizer_says_a_generation_costs(tmp_path,
     run.mkdir()
     config = fast_config(generations=10)
     records.write_json_atomic(run / records.CONFIG, {"run": config.to_dict()})
+    records.write_json_atomic(run / records.CHECKPOINT, {"generation": 2})
 
-    def progress(generation):
+    def progress(generation, written_at):
         records.write_json_atomic(run / records.PROGRESS, {"generation": generation, "generations": 10,
                                                            "best_fitness": 1.5, "evaluations": 0,
                                                            "evaluations_per_generation": 7})
-    progress(2)
-    clock = iter([100.0, 104.0])
+        os.utime(run / records.PROGRESS, (written_at, written_at))
+    progress(4, written_at=50.0)          # killed at generation 4, past its checkpoint at 2
+    clock = iter([100.0, 103.0, 104.0])
     monkeypatch.setattr(executors.time, "perf_counter", lambda: next(clock))
+    monkeypatch.setattr(executors.time, "time", lambda: 1000.0)
     bar = executors._Progress([(config, run)], quiet=False)
-    progress(6)                           # 4 generations of 7 evaluations in 4 s
+    assert bar.bar.n == 2                 # it resumes from its checkpoint: 3 and 4 are done over
+    progress(3, written_at=1003.0)
+    bar.update(0)
+    assert bar.bar.n == 3 and bar.bar.postfix.endswith("best 1.5, 2 evals/s")  # never backwards
+    progress(6, written_at=1004.0)        # 4 generations of 7 evaluations in 4 s
     bar.update(0)
     assert bar.bar.n == 6 and bar.bar.postfix.endswith("best 1.5, 7 evals/s")
     bar.bar.close()
