@@ -43,6 +43,8 @@ def _cached(cache: Path | None, key: str, compute):
 def rest_table(solver: Solver, reference: dict, noisy_reference: dict) -> tuple[list[str], bool]:
     """Markdown rows of the rest and energy checks for one solver, and whether the supported range passes."""
     quiet = v.rest(solver, v.GRID.values())
+    # the reference's strain from the pose this solver settled into (the pose can differ)
+    strain_ref = v.strain_from(v.REFERENCE, v.GRID.values(), quiet["settled_pos"], quiet["settled_vel"])
     noisy = v.rest(solver, v.GRID.values(), seeds=NOISE_SEEDS, noise=True)
     wander = np.abs(noisy["distance"]).max(axis=1)
     turns = np.abs(noisy["turns"]).max(axis=1)
@@ -57,7 +59,7 @@ def rest_table(solver: Solver, reference: dict, noisy_reference: dict) -> tuple[
             # (itself not converged: 182 J at dt/4, 240 J at dt/8 for the adult)
             "kinetic": quiet["kinetic"][i, 0] < max(1.0, 1.5 * reference["kinetic"][i, 0]),
             "energy": quiet["energy_rise"][i, 0] <= 0.01,
-            "strain": quiet["strain"][i, 0] <= reference["strain"][i, 0] + 0.01,
+            "strain": quiet["strain"][i, 0] <= strain_ref[i] + 0.01,
             # the noise moves light and stiff robots for real: 5 m and 0.05 turns, or twice the reference's
             "noise": wander[i] <= max(5.0, 2 * wander_ref[i]) and turns[i] < max(0.05, 2 * turns_ref[i]),
         }
@@ -67,7 +69,7 @@ def rest_table(solver: Solver, reference: dict, noisy_reference: dict) -> tuple[
             f"| {name}{'' if supported else ' (outside the range)'} | {quiet['distance'][i, 0]:+.3f} | "
             f"{quiet['kinetic'][i, 0]:.3g} ({reference['kinetic'][i, 0]:.3g}) | "
             f"{100 * quiet['energy_rise'][i, 0]:.2g} | "
-            f"{100 * quiet['strain'][i, 0]:.2f} ({100 * reference['strain'][i, 0]:.2f}) | "
+            f"{100 * quiet['strain'][i, 0]:.2f} ({100 * strain_ref[i]:.2f}; {100 * reference['strain'][i, 0]:.2f}) | "
             f"{wander[i]:.2f} ({wander_ref[i]:.2f}) | {turns[i]:.3f} ({turns_ref[i]:.3f}) | "
             f"{'pass' if passed else 'FAIL: ' + ', '.join(k for k, good in checks.items() if not good)} |")
     return rows, ok
@@ -170,7 +172,7 @@ def main(argv=None) -> int:
     for solver in solvers:
         emit(solver, f"rest and energy ({solver.sweeps} sweeps a 5 ms step)",
              ["morphology", "distance, no noise (m)", "KE at 60 s (J) (ref.)", "energy rise (%)",
-              "worst rigid strain after settling (%) (ref.)", "max distance, noise, 8 seeds (m) (ref.)",
+              "worst rigid strain after settling (%) (ref. from the same pose; ref.)", "max distance, noise, 8 seeds (m) (ref.)",
               "max turns, noise (ref.)"], *rest_table(solver, reference, noisy_reference))
     gait_columns = ["median (ref.)", "90th percentile (ref.)", "KS p", "rolling (ref.)", "Spearman (dt/4 reference's)"]
     if not args.skip_convergence:

@@ -77,13 +77,14 @@ def rest(solver, morphologies, seeds=(0,), noise: bool = False, seconds: float =
     e0 = world.energy()["total"]
     times, energy = [0.0], [e0]
     strain = np.zeros(n)
-    x0 = angle0 = None
+    x0 = angle0 = settled_pos = settled_vel = None
     for stop in stops:
         world.run(stop - world.step)
         energy.append(world.energy()["total"])
         times.append(world.time)
         if stop == sf.SETTLE_STEPS:
             x0, angle0 = world.centre()[0, :n].copy(), world.track_angle[:n].copy()
+            settled_pos, settled_vel = world.pos[..., :n].copy(), world.vel[..., :n].astype(np.float64)
         elif x0 is not None:
             rigid = world.spring_lengths()[sf.RIGID] / world.rest[sf.RIGID, :n] - 1.0
             strain = np.maximum(strain, np.abs(rigid).max(axis=0))
@@ -97,7 +98,31 @@ def rest(solver, morphologies, seeds=(0,), noise: bool = False, seconds: float =
         "strain": np.where(finite, strain, np.inf).reshape(shape),
         "energy_rise": np.where(finite, (np.nanmax(energy, axis=0) - e0) / np.abs(e0), np.inf).reshape(shape),
         "energy": energy.reshape((len(times),) + shape), "times": np.array(times),
+        "settled_pos": settled_pos, "settled_vel": settled_vel,
     }
+
+
+def strain_from(solver, morphologies, settled_pos, settled_vel, seconds: float = sf.EPISODE_TIME,
+                sample_every: int = 20) -> np.ndarray:
+    """Worst rigid-spring strain of zero-amplitude gaits (no noise) simulated by ``solver`` from
+    a settled state (``rest(...)["settled_pos"/"settled_vel"]``, one lane per morphology).
+
+    Which pose a robot settles into can depend on the solver (at stiffness 4 the default
+    settles with a rigid link at 1.5 % strain, a pose the references hold too): a solver's
+    strain is compared with a reference's from the same state, not from another pose.
+    """
+    morphologies = [Morphology.coerce(m) for m in morphologies]
+    n = len(morphologies)
+    world = make_world(morphologies, np.arange(n, dtype=np.uint64), noise_std=0.0, solver=solver)
+    world.pos[..., :n] = settled_pos
+    world.vel[..., :n] = settled_vel
+    world.step = sf.SETTLE_STEPS
+    strain = np.zeros(n)
+    for stop in range(sf.SETTLE_STEPS + sample_every, round(seconds / sf.DT) + 1, sample_every):
+        world.run(stop - world.step)
+        rigid = world.spring_lengths()[sf.RIGID] / world.rest[sf.RIGID, :n] - 1.0
+        strain = np.maximum(strain, np.abs(rigid).max(axis=0))
+    return np.where(world.finite()[:n], strain, np.inf)
 
 
 def random_gaits(solver, morphology, n: int, seed: int = 0) -> dict:

@@ -248,3 +248,41 @@ def test_threads_do_not_change_results(rng):
     one_pass = fitness(1)
     assert np.array_equal(fitness(2), one_pass)
     assert np.array_equal(fitness(3), one_pass)          # tiles of 8, 8 and 4 lanes
+
+
+def test_light_robots_take_the_substeps_that_resolve_their_rigid_links():
+    """The default solver takes 4 substeps, and more for a robot whose stiffest spring a
+    substep of dt/4 does not resolve (2 radians a substep), up to 16; the paper's, always 1."""
+    cases = {Morphology(): 4, Morphology(stiffness=4): 4, Morphology(mass=0.25): 5, Morphology(mass=0.125): 8,
+             Morphology(mass=1 / 16): 10, Morphology(mass=1 / 64): 16}
+    with pytest.warns(UserWarning, match="outside the range"):   # mass 1/64
+        world = make_world(list(cases), np.arange(len(cases)))
+    assert world.lane_substeps[:len(cases)].tolist() == list(cases.values())
+    # at 16, mass 1/64's rigid links are still held at 2 radians a substep: softened, not unstable
+    h = world.dt / world.lane_substeps
+    w = world.inv_mass[world.spring_a] + world.inv_mass[world.spring_b]
+    assert (np.sqrt(world.stiffness * w) * h).max(axis=0)[:len(cases)] == pytest.approx(
+        [1.25, 1.25, 2.0, 1.77, 2.0, 2.0], abs=0.01)
+    assert (make_world([Morphology(mass=0.125)], [0], solver="paper").lane_substeps == 1).all()
+
+
+def test_a_robot_moves_the_same_whatever_robots_share_its_world(rng):
+    """Lanes of different substep counts run as separate groups: a light robot in a World of
+    heavy ones (any threads) or copied into one follows its trajectory alone, bit for bit."""
+    morphologies = [Morphology(), Morphology(mass=1 / 16), Morphology(stiffness=4), Morphology(mass=0.125)]
+    genotypes = rng.random((4, sf.N_GENES))
+    keys = rng.integers(0, 2**63, 4)
+    alone = [run_gaits(make_world([m], [k]), g[None], steps=3000)["fitness"][0]
+             for m, k, g in zip(morphologies, keys, genotypes)]
+    for threads in (1, 2):
+        world = make_world(morphologies, keys)
+        world.threads = threads
+        assert np.array_equal(run_gaits(world, genotypes, steps=3000)["fitness"], alone)
+    # a light robot copied into an adult World keeps its own substeps
+    light = make_world([morphologies[1]], keys[1:2])
+    adults = make_world([Morphology()] * 2, keys[:2])
+    adults.copy_lanes(light, [0], [1])
+    assert adults.lane_substeps[:2].tolist() == [4, 10]
+    light.run(500)
+    adults.run(500)
+    assert np.array_equal(adults.pos[..., 1], light.pos[..., 0])

@@ -21,22 +21,25 @@ SUPPORTED = [name for name in v.GRID if name not in v.UNSUPPORTED]
 def quiet():
     """Zero-amplitude gaits without motor noise: the default solver and the reference."""
     morphologies = [v.GRID[name] for name in SUPPORTED]
-    return v.rest(DEFAULT_SOLVER, morphologies), v.rest(v.REFERENCE, morphologies)
+    ours = v.rest(DEFAULT_SOLVER, morphologies)
+    # the reference's strain from the pose ours settled into (which pose can differ, see strain_from)
+    same_pose = v.strain_from(v.REFERENCE, morphologies, ours["settled_pos"], ours["settled_vel"])
+    return ours, v.rest(v.REFERENCE, morphologies), same_pose
 
 
 @pytest.mark.parametrize("name", SUPPORTED)
 def test_rest_without_noise_stays_put_and_never_gains_energy(quiet, name):
-    ours, reference = quiet
+    ours, reference, same_pose = quiet
     i = SUPPORTED.index(name)
     assert abs(ours["distance"][i, 0]) < 0.1
     # a passive drop: total mechanical energy never above its initial value (1 % slack)
     assert ours["energy_rise"][i, 0] <= 0.01
     # the adult's upward tentacles still swing at 60 s (the reference's too): no more than it
     assert ours["kinetic"][i, 0] < max(1.0, 1.5 * reference["kinetic"][i, 0])
-    # heavy robots sag for real; light ones must not stretch their rigid links.  Strong
-    # muscles' tip impacts stretch them 1.6 % at two sweeps against 0.55 % at twenty
-    # (stiffness 4; the paper's setting too): a point over, within the 3 % of test_physics.
-    assert ours["strain"][i, 0] <= max(reference["strain"][i, 0] + 0.01, 0.02)
+    # heavy robots sag for real; light ones must not stretch their rigid links.  At stiffness 4
+    # ours settles into a pose with a rigid link at 1.5 % strain, which the reference holds too
+    # (0.55 % in the reference's own pose): compared from the same pose
+    assert ours["strain"][i, 0] <= same_pose[i] + 0.01
 
 
 def test_paper_setting_creates_energy_in_light_robots():
@@ -66,6 +69,17 @@ def test_random_gaits_match_the_reference(name):
         assert stats.spearmanr(paper["fitness"], reference["fitness"])[0] < 0.5
 
 
+def test_motor_noise_shakes_light_robots_no_further_than_the_reference():
+    """Light robots' rigid links are resolved, not softened: held at what dt/4 resolves, they
+    let the paper's noise carry a robot of mass 1/16 5x as far as the reference (median of 32
+    seeds 5.2 m against 1.0 m); resolved in 10 substeps, 1.6 m."""
+    light = [v.GRID["mass 1/16"], v.GRID["mass 1/8"]]
+    ours = v.rest(DEFAULT_SOLVER, light, seeds=range(8), noise=True, seconds=30.0)
+    reference = v.rest(v.REFERENCE, light, seeds=range(8), noise=True, seconds=30.0)
+    rms = [np.sqrt(np.mean(r["distance"] ** 2, axis=1)) for r in (ours, reference)]
+    assert (rms[0] <= 2 * rms[1]).all(), rms
+
+
 def test_envs_warn_outside_the_validated_range():
     from devoevo_gym.envs.starfish import make_world
 
@@ -80,10 +94,16 @@ def test_solver_specs_round_trip_and_bad_ones_are_refused():
     assert (custom.substeps, custom.iterations, custom.relax_iterations, custom.max_omega_h) == (3, 2, 1, 1.5)
     assert Solver.parse(custom.spec) == custom
     assert Solver.parse("substeps=1,iterations=5,relax=0") is Solver.named("paper")
-    assert Solver.parse("substeps=4,iterations=2,relax=0,cap=2,precision=float32") is Solver.named("converged")
+    assert Solver.parse("substeps=4,iterations=2,relax=0,max_substeps=16,cap=2,precision=float32") is Solver.named(
+        "converged")
+    # the 0.2 default, which softened the rigid links of light robots instead of resolving them
+    assert Solver.parse("substeps=4,iterations=2,relax=0,cap=2,precision=float32").name is None
+    assert Solver.parse("substeps=2,max_substeps=6").substeps_for([1.0, 7.0, 30.0]).tolist() == [2, 2, 2]  # no cap
+    adaptive = Solver.parse("substeps=2,max_substeps=6,cap=1")
+    assert adaptive.substeps_for([1.0, 2.0, 2.5, 30.0]).tolist() == [2, 2, 3, 6]
     assert Solver.parse("precision=float32").precision == "float32"
     for bad in ("fast", "substeps=0", "substeps=two", "sweeps=3", "cap=-1", "cap=nan", "precision=float16",
-                "precision=half"):
+                "precision=half", "substeps=4,max_substeps=2", "max_substeps=1.5"):
         with pytest.raises(ValueError):
             Solver.parse(bad)
 

@@ -108,11 +108,12 @@ def set_threads(n: int) -> None:
     _threads = int(n)
 
 
-def _lanes(array, lo, hi):
-    """Lanes lo..hi of an array (or tuple of arrays) with the batch as last axis, contiguous."""
+def _lanes(array, lanes):
+    """Some lanes (a slice or indices) of an array (or tuple of arrays) with the batch as last
+    axis, contiguous."""
     if isinstance(array, tuple):
-        return tuple(np.ascontiguousarray(a[..., lo:hi]) for a in array)
-    return np.ascontiguousarray(array[..., lo:hi])
+        return tuple(np.ascontiguousarray(a[..., lanes]) for a in array)
+    return np.ascontiguousarray(array[..., lanes])
 
 
 class World:
@@ -161,7 +162,6 @@ class World:
         self.actuation_step = int(actuation_step)
         self.threads = _threads      # threads over tiles of lanes (see run)
         self.step = 0
-        h = self.dt / self.solver.substeps
 
         def stack(get, dtype=np.float64):
             return np.ascontiguousarray(np.stack([get(b) for b in lanes], axis=-1), dtype=dtype)
@@ -180,10 +180,15 @@ class World:
         spring_a = np.ascontiguousarray(first.springs[:, 0], dtype=np.int64)
         spring_b = np.ascontiguousarray(first.springs[:, 1], dtype=np.int64)
         self.damping_ratio = float(first.damping_ratio)
-        # springs stiffer than a substep resolves are held at the highest frequency it does;
-        # self.stiffness is what the solver simulates (and World.energy counts)
+        # each lane takes the substeps that resolve its stiffest spring (within the solver's
+        # bounds: a lane's count depends on its body alone); springs stiffer than that are held
+        # at the highest frequency it resolves; self.stiffness is what the solver simulates (and
+        # World.energy counts)
         w = inv_mass[spring_a] + inv_mass[spring_b]
-        self.stiffness = np.minimum(stack(lambda b: b.stiffness), (self.solver.max_omega_h / h) ** 2 / w)
+        stiffness = stack(lambda b: b.stiffness)
+        self.lane_substeps = self.solver.substeps_for(np.sqrt(stiffness * w).max(axis=0, initial=0.0) * self.dt)
+        h = self.dt / self.lane_substeps                     # (width,), broadcast over springs
+        self.stiffness = np.minimum(stiffness, (self.solver.max_omega_h / h) ** 2 / w)
         # computed in float64, solved in the kernel's precision
         gamma, soft_mass, bias_coef, link_mass = (np.ascontiguousarray(x, dtype=real) for x in soft_constraint(
             self.stiffness, self.damping_ratio, inv_mass[spring_a], inv_mass[spring_b], h))
@@ -191,14 +196,15 @@ class World:
         act_channel = np.ascontiguousarray(channels[:, None] if channels.ndim == 1 else channels)
         self.channel_bounds = (float(channel_bounds[0]), float(channel_bounds[1]))
         self.system = System(
-            dt=self.dt, substeps=self.solver.substeps, iterations=self.solver.iterations,
+            dt=self.dt, substeps=int(self.lane_substeps[0]), iterations=self.solver.iterations,
             relax_iterations=self.solver.relax_iterations, restitution=float(restitution),
             bounce_speed=float(bounce_speed), sliding_speed=float(sliding_speed),
             omega=self.omega, actuation_step=self.actuation_step,
             inv_mass=inv_mass.astype(real), mass=mass.astype(real), radius=stack(lambda b: b.radius),
             mu=stack(lambda b: b.friction, real),
             # exact decay of v' = -(c / m) v over one substep
-            drag=stack(lambda b: np.exp(-h * b.drag / b.masses), real), gravity=pad(gravity, real),
+            drag=np.ascontiguousarray(np.exp(-h * stack(lambda b: b.drag) / mass), dtype=real),
+            gravity=pad(gravity, real),
             spring_a=spring_a, spring_b=spring_b, rigid=np.ascontiguousarray(first.rigid),
             gamma=gamma, soft_mass=soft_mass, bias_coef=bias_coef, link_mass=link_mass,
             act_spring=np.ascontiguousarray(first.muscle_springs, dtype=np.int64), act_channel=act_channel,
@@ -240,7 +246,7 @@ class World:
     def _lane_arrays(self):
         """Every array whose last axis is the batch: what a lane's state consists of."""
         arrays = [self.pos, self.vel, self.state.rest, self.state.impulse, self.state.angle, self.state.heading,
-                  self.stiffness]
+                  self.stiffness, self.lane_substeps]
         arrays += [getattr(self.system, f) for f in _SYSTEM_LANES]
         return arrays + list(self.gait)
 
@@ -305,31 +311,45 @@ class World:
 
         With ``self.threads`` > 1 the lanes are split into that many tiles (of
         whole vector registers), simulated in parallel threads by the nogil
-        kernel.  Lanes never interact, so the result is the same, bit for bit,
-        whatever the number of threads.  (Smaller tiles on one thread were
+        kernel; lanes of different substep counts (light and heavy robots in
+        one World) run as separate groups.  Lanes never interact, so the result
+        is the same, bit for bit, whatever the number of threads or the batch.  (Smaller tiles on one thread were
         measured slower: the short lane loops cost more than the cache they save.)
         """
         n_steps = int(n_steps)
         if n_steps <= 0:
             return
-        registers = -(-self.width // self.lane_width)
-        per_tile = -(-registers // self.threads) * self.lane_width
-        tiles = [(lo, min(lo + per_tile, self.width)) for lo in range(0, self.width, per_tile)]
-        if len(tiles) == 1:
-            simulate(self.system, self.gait, self.state, self.step, n_steps)
+        # lanes that take different substep counts run as separate groups, each split into tiles
+        counts = np.unique(self.lane_substeps)
+        jobs = []
+        for count in counts:
+            if len(counts) == 1:
+                lanes, n = slice(0, self.width), self.width
+            else:
+                lanes = np.flatnonzero(self.lane_substeps == count)
+                n = len(lanes)
+            registers = -(-n // self.lane_width)
+            per_tile = -(-registers // self.threads) * self.lane_width
+            for lo in range(0, n, per_tile):
+                tile = (slice(lo, min(lo + per_tile, n)) if isinstance(lanes, slice)
+                        else lanes[lo:lo + per_tile])
+                jobs.append((tile, int(count)))
+        if len(jobs) == 1:       # (copy_lanes may have changed every lane's count)
+            simulate(self.system._replace(substeps=jobs[0][1]), self.gait, self.state, self.step, n_steps)
         else:
-            def run_tile(bounds):
-                lo, hi = bounds
-                system = self.system._replace(**{f: _lanes(getattr(self.system, f), lo, hi) for f in _SYSTEM_LANES})
-                gait = Gait(*(_lanes(x, lo, hi) for x in self.gait))
-                state = State(*(_lanes(x, lo, hi) for x in self.state))
+            def run_job(job):
+                lanes, count = job
+                system = self.system._replace(substeps=count,
+                                              **{f: _lanes(getattr(self.system, f), lanes) for f in _SYSTEM_LANES})
+                gait = Gait(*(_lanes(x, lanes) for x in self.gait))
+                state = State(*(_lanes(x, lanes) for x in self.state))
                 simulate(system, gait, state, self.step, n_steps)
                 for whole, tile in zip(self.state, state):
                     for w, t in zip(whole, tile) if isinstance(whole, tuple) else [(whole, tile)]:
-                        w[..., lo:hi] = t
+                        w[..., lanes] = t
 
-            with ThreadPoolExecutor(len(tiles)) as pool:
-                list(pool.map(run_tile, tiles))
+            with ThreadPoolExecutor(min(self.threads, len(jobs))) as pool:
+                list(pool.map(run_job, jobs))
         self.step += n_steps
 
     @property
