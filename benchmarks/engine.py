@@ -6,7 +6,8 @@
 
 Prints CPU ms per full 60 s starfish evaluation (12 000 control steps of 5 ms)
 for the default solver at batch sizes 1, 20, 64 and 256 and for the paper's
-literal setting at batch 20, spring updates per second, a 10.5 s voxel-robot
+literal setting at batch 20 (and the default at mass 1/8, whose rigid links
+take 8 substeps), spring updates per second, a 10.5 s voxel-robot
 evaluation at batch 30 (both solvers), the start-up time of a fresh process
 (numba's on-disk cache), and each peer at its converged setting and at one
 substep: all as ratios to the default solver at batch 20, medians of repeats.
@@ -41,16 +42,18 @@ def _median_cpu(run, repeats: int, clock=time.process_time) -> float:
     return statistics.median(times)
 
 
-def ours(batch: int, repeats: int = 3, seed: int = 0, solver=DEFAULT_SOLVER) -> dict:
+def ours(batch: int, repeats: int = 3, seed: int = 0, solver=DEFAULT_SOLVER, morphology=Morphology()) -> dict:
     """CPU seconds per evaluation of our engine at a batch size (median of ``repeats``)."""
     solver = Solver.parse(solver)
     rng = np.random.default_rng(seed)
     genotypes = rng.random((batch, sf.N_GENES))
     keys = rng.integers(0, 2**63, batch)
-    seconds = _median_cpu(lambda: run_gaits(make_world([Morphology()] * batch, keys, solver=solver), genotypes),
+    seconds = _median_cpu(lambda: run_gaits(make_world([morphology] * batch, keys, solver=solver), genotypes),
                           repeats)
     per_eval = seconds / batch
-    updates = len(sf.SPRINGS) * solver.sweeps * sf.EPISODE_STEPS / per_eval
+    substeps = int(make_world([morphology], keys[:1], solver=solver).lane_substeps[0])   # light robots take more
+    sweeps = substeps * (1 + solver.iterations + solver.relax_iterations)
+    updates = len(sf.SPRINGS) * sweeps * sf.EPISODE_STEPS / per_eval
     return {"s_per_eval": per_eval, "evals_per_s": 1 / per_eval, "spring_updates_per_s": updates}
 
 
@@ -111,6 +114,9 @@ def main(argv=None):
     print(f"{'engine':44s} {'ms CPU/eval':>12s} {'evals/s/core':>13s} {'spring upd/s':>13s} {'vs default@20':>14s}")
     rows = [(f"devoevo-gym, {DEFAULT_SOLVER}, batch {b}", ours(b, args.repeats)) for b in batches]
     rows.insert(2, ("devoevo-gym, paper, batch 20", ours(20, args.repeats, solver="paper")))
+    if not args.quick:      # what developmental runs start from: 8 substeps resolve its rigid links
+        rows.insert(3, (f"devoevo-gym, {DEFAULT_SOLVER}, mass 1/8, batch 20",
+                        ours(20, args.repeats, morphology=Morphology(mass=0.125))))
     reference = rows[1][1]["s_per_eval"]
     for label, r in rows:
         print(f"{label:44s} {r['s_per_eval'] * 1e3:12.2f} {r['evals_per_s']:13.1f} "

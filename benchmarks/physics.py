@@ -108,9 +108,10 @@ def voxel_convergence_table(solver: Solver, gaits: int, cache) -> tuple[list[str
             def run(s, m=morphology, e=encoding):
                 return v.random_voxel_gaits(s, m, e, gaits)
 
-            coarse = _cached(cache, f"voxel:{v.REFERENCE.spec}:{encoding}:{name}:{gaits}", lambda: run(v.REFERENCE))
-            fine = _cached(cache, f"voxel:{v.FINER_REFERENCE.spec}:{encoding}:{name}:{gaits}",
-                           lambda: run(v.FINER_REFERENCE))
+            coarse = _cached(cache, f"voxel:{v.VOXEL_REFERENCE.spec}:{encoding}:{name}:{gaits}",
+                             lambda: run(v.VOXEL_REFERENCE))
+            fine = _cached(cache, f"voxel:{v.VOXEL_FINER_REFERENCE.spec}:{encoding}:{name}:{gaits}",
+                           lambda: run(v.VOXEL_FINER_REFERENCE))
             row, passed = _convergence_row(f"{encoding}, {name}", run(solver), fine, coarse)
             rows.append(row)
             ok &= passed
@@ -186,7 +187,8 @@ def main(argv=None) -> int:
     if args.voxel_gaits:
         for solver in solvers:
             emit(solver, f"voxel robot, convergence, {args.voxel_gaits} random gaits (body lengths), against "
-                         f"`{v.FINER_REFERENCE.spec}`", ["encoding, morphology", *gait_columns],
+                         f"`{v.VOXEL_FINER_REFERENCE.spec}`",
+                 ["encoding, morphology", *gait_columns[:-1], "Spearman (dt/8 reference's)"],
                  *voxel_convergence_table(solver, args.voxel_gaits, args.cache))
     lines.append("Verdict: " + ", ".join(f"`{s}` {'passes' if ok else 'fails'}" for s, ok in all_ok.items())
                  + " (over the supported range).")

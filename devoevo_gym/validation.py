@@ -27,6 +27,10 @@ from devoevo_gym.robots import starfish as sf
 #: the reference a solver is compared with: dt/4 with 20 sweeps, and one a step finer
 REFERENCE = Solver(substeps=4, iterations=20, relax_iterations=0)
 FINER_REFERENCE = Solver(substeps=8, iterations=10, relax_iterations=0)
+#: the voxel robot's, a step finer: at dt/4 its random gaits' upper tail is 11-27 % off dt/8's
+#: (100 gaits), while dt/8 and dt/16 agree within 4 % (200 gaits, Spearman 0.82-0.95)
+VOXEL_REFERENCE = FINER_REFERENCE
+VOXEL_FINER_REFERENCE = Solver(substeps=16, iterations=10, relax_iterations=0)
 
 
 def muscle_model(start: float) -> Morphology:
@@ -166,5 +170,5 @@ def convergence_passes(row: dict, reference_agreement: float) -> bool:
     within 3 points, and Spearman >= 0.8 or within 0.05 of the references'
     agreement with each other (where the dynamics are chaotic)."""
     return (row["ks_p"] > 0.05 and row["p90_error"] <= 0.10
-            and abs(row["rolling"] - row["rolling_reference"]) <= 0.03
+            and abs(row["rolling"] - row["rolling_reference"]) <= 0.03 + 1e-9   # (10 - 4) / 200 is 0.030000000000000002
             and row["spearman"] >= min(0.8, reference_agreement - 0.05))

@@ -117,3 +117,12 @@ def test_float32_solves_what_float64_does():
         wide = v.random_gaits(f64, v.CONVERGENCE[name], 16, seed=5)
         assert stats.spearmanr(ours["fitness"], wide["fitness"])[0] >= 0.95
         assert np.median(np.abs(ours["fitness"] - wide["fitness"])) < 0.5
+
+
+def test_convergence_criteria_count_rolling_within_three_points_inclusive():
+    row = {"ks_p": 0.5, "p90_error": 0.02, "spearman": 0.9, "rolling": 10 / 200, "rolling_reference": 4 / 200}
+    assert v.convergence_passes(row, reference_agreement=0.9)          # 3 points (in floats, a hair over)
+    assert not v.convergence_passes(dict(row, rolling=11 / 200), reference_agreement=0.9)
+    assert not v.convergence_passes(dict(row, p90_error=0.11), reference_agreement=0.9)
+    assert v.convergence_passes(dict(row, spearman=0.55), reference_agreement=0.59)   # chaotic: the references' bar
+    assert not v.convergence_passes(dict(row, spearman=0.53), reference_agreement=0.59)
