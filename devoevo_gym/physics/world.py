@@ -313,26 +313,24 @@ class World:
         whole vector registers), simulated in parallel threads by the nogil
         kernel; lanes of different substep counts (light and heavy robots in
         one World) run as separate groups.  Lanes never interact, so the result
-        is the same, bit for bit, whatever the number of threads or the batch.  (Smaller tiles on one thread were
-        measured slower: the short lane loops cost more than the cache they save.)
+        is the same, bit for bit, whatever the number of threads or the batch.
+        (Smaller tiles on one thread were measured slower: the short lane loops
+        cost more than the cache they save.)
         """
         n_steps = int(n_steps)
         if n_steps <= 0:
             return
-        # lanes that take different substep counts run as separate groups, each split into tiles
+        # lanes of each substep count are a group (usually one: all lanes, as slices), split
+        # into a tile of whole registers per thread
         counts = np.unique(self.lane_substeps)
         jobs = []
         for count in counts:
-            if len(counts) == 1:
-                lanes, n = slice(0, self.width), self.width
-            else:
-                lanes = np.flatnonzero(self.lane_substeps == count)
-                n = len(lanes)
+            group = np.flatnonzero(self.lane_substeps == count) if len(counts) > 1 else None
+            n = self.width if group is None else len(group)
             registers = -(-n // self.lane_width)
             per_tile = -(-registers // self.threads) * self.lane_width
             for lo in range(0, n, per_tile):
-                tile = (slice(lo, min(lo + per_tile, n)) if isinstance(lanes, slice)
-                        else lanes[lo:lo + per_tile])
+                tile = slice(lo, min(lo + per_tile, n)) if group is None else group[lo:lo + per_tile]
                 jobs.append((tile, int(count)))
         if len(jobs) == 1:       # (copy_lanes may have changed every lane's count)
             simulate(self.system._replace(substeps=jobs[0][1]), self.gait, self.state, self.step, n_steps)
