@@ -214,13 +214,15 @@ def test_the_solver_is_part_of_a_runs_config(tmp_path):
     (stiff / records.CONFIG).write_text(json.dumps(old))
     with pytest.raises(records.RunFolderError, match="developed linearly.*linear-stiffness"):
         run_evolution(fast_config(generations=2, solver="paper", schedule="stiffness:4@2"), stiff)
-    # a folder whose preset has since changed settings (the float64 "converged" of 0.1) is refused
+    # a folder whose preset has since changed settings is refused: the float64 "converged" of
+    # 0.1 (no settings recorded), and 0.2's, which softened light robots' rigid links
     old = json.loads((run / records.CONFIG).read_text())
-    assert old["solver_settings"] == "substeps=4,iterations=2,relax=0,cap=2,precision=float32"
-    del old["solver_settings"]
-    (run / records.CONFIG).write_text(json.dumps(old))
-    with pytest.raises(records.RunFolderError, match="never resumed on other physics"):
-        run_evolution(fast_config(generations=3), run)
+    assert old["solver_settings"] == "substeps=4,iterations=2,relax=0,max_substeps=16,cap=2,precision=float32"
+    for settings in (None, "substeps=4,iterations=2,relax=0,cap=2,precision=float32"):
+        old["solver_settings"] = settings
+        (run / records.CONFIG).write_text(json.dumps(old))
+        with pytest.raises(records.RunFolderError, match="never resumed on other physics"):
+            run_evolution(fast_config(generations=3), run)
     # the two solvers simulate different physics: the same seeds give other fitness
     a = records.load_records(run).fitness.to_numpy()
     b = records.load_records(paper).fitness.to_numpy()
