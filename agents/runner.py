@@ -37,6 +37,7 @@ from agents.base import Optimizer
 from agents.plugins import load_attribute, resolve_env_id
 from devoevo_gym.development import EPISODE_KWARGS, parse_schedule
 from devoevo_gym.physics import DEFAULT_SOLVER, Solver
+from devoevo_gym.registry import robot_of
 from devoevo_gym.wrappers import MorphologyScheduleVector
 
 PROGRESS_EVERY_S = 1.0
@@ -393,7 +394,7 @@ def run_state(run_dir) -> dict:
 
 def _config_document(config: RunConfig) -> dict:
     # the solver spelled out: a preset's settings may change between versions (as "converged" did)
-    return {"run": config.to_dict(), "solver_settings": Solver.parse(config.solver).settings,
+    return {"run": config.to_dict(), "solver_settings": robot_of(config.env_id).solver(config.solver).settings,
             "devoevo_gym_version": devoevo_gym.__version__}
 
 
@@ -413,7 +414,7 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
                     f"the paper's path (mass and gravity s^3, stiffness s^2): start a new folder, or give "
                     f"linear-{stored['run']['schedule']} for the old path")
             stored["run"] = {"solver": "paper", **stored["run"]}
-        settings, recorded = Solver.parse(config.solver).settings, stored.get("solver_settings")
+        settings, recorded = robot_of(config.env_id).solver(config.solver).settings, stored.get("solver_settings")
         if recorded is None and stored["run"]["solver"] == "paper":
             recorded = Solver.parse("paper").settings     # not recorded before 0.2; "paper" has not changed
         if stored["run"]["solver"] == config.solver and recorded != settings:

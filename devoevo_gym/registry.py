@@ -36,6 +36,8 @@ class Robot:
     :param gene_groups_function: ``"module:function"`` giving, for an
         encoding, the groups of genes that belong together (one per voxel for
         the voxel robot); None: no groups.
+    :param solver_function: ``"module:function"`` reading a solver spec for this
+        robot (its own meaning of ``"converged"``); None: the default presets.
     """
 
     name: str
@@ -43,14 +45,28 @@ class Robot:
     motor_noise: bool = True
     report: str = "paper"
     gene_groups_function: str | None = None
+    solver_function: str | None = None
 
     def gene_groups(self, encoding=None):
         """The groups of genes of the gait env's genotype for ``encoding`` (None: its default), or None."""
         if self.gene_groups_function is None:
             return None
-        module, _, name = self.gene_groups_function.partition(":")
-        function = getattr(importlib.import_module(module), name)
+        function = _function(self.gene_groups_function)
         return function() if encoding is None else function(encoding)
+
+    def solver(self, spec=None):
+        """The :class:`~devoevo_gym.physics.Solver` that ``spec`` (a name, settings or a Solver)
+        means for this robot: what its envs simulate and its run folders record."""
+        if self.solver_function is None:
+            from devoevo_gym.physics import Solver
+
+            return Solver.parse(spec)
+        return _function(self.solver_function)(spec)
+
+
+def _function(spec: str):
+    module, _, name = spec.partition(":")
+    return getattr(importlib.import_module(module), name)
 
 
 @dataclass(frozen=True)
@@ -64,7 +80,8 @@ class EnvEntry:
 
 STARFISH = Robot("starfish")
 VOXEL = Robot("voxel", distance_unit="body lengths", motor_noise=False, report="voxel",
-              gene_groups_function="devoevo_gym.robots.voxel:rate_groups")
+              gene_groups_function="devoevo_gym.robots.voxel:rate_groups",
+              solver_function="devoevo_gym.robots.voxel:solver")
 GENERIC = Robot("generic")
 
 ENVS = {

@@ -403,3 +403,30 @@ def test_bad_drag_coefficients():
     for bad in (np.full(48, -1.0), np.zeros(47), np.full(48, np.nan)):
         with pytest.raises(ValueError, match="drag"):
             dataclasses.replace(body, drag=bad)
+
+
+def test_converged_means_the_voxel_robots_own_setting_everywhere(tmp_path):
+    """The voxel robot's lattice needs 8 substeps of 5 sweeps to rank random gaits as the
+    references do (python -m benchmarks.physics --voxel-gaits 200): "converged" means that
+    for its envs, its Worlds and its run folders; "paper" and spelled-out settings do not change."""
+    import json
+
+    import gymnasium as gym
+
+    from agents import records
+    from agents.runner import RunConfig, run_evolution
+    from devoevo_gym.envs.voxel import N_VOXELS
+    from devoevo_gym.physics import Solver
+
+    own = voxel.CONVERGED_SOLVER
+    assert (own.substeps, own.iterations, own.precision) == (8, 5, "float32")
+    assert voxel.solver() is own and voxel.solver("converged") is own and voxel.solver(Solver.named("converged")) is own
+    assert voxel.solver("paper") is Solver.named("paper")
+    assert voxel.solver("substeps=4,iterations=2").settings == "substeps=4,iterations=2,relax=0"
+    assert gym.make("DevoEvo/VoxelGait-v0").unwrapped.solver is own
+    assert gym.make("DevoEvo/Voxel-v0", solver="paper").unwrapped.solver is Solver.named("paper")
+    assert make_world([Morphology()], [np.ones(N_VOXELS)]).solver is own
+    config = RunConfig(seed=1, generations=1, env_id="DevoEvo/VoxelGait-v0", optimizer="mu-lambda",
+                       optimizer_kwargs={"mu": 1, "lam": 2})
+    run = run_evolution(config, tmp_path / "run")
+    assert json.loads((run / records.CONFIG).read_text())["solver_settings"] == own.settings

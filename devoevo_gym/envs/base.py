@@ -92,8 +92,11 @@ class HumanViewer:
 class RobotEnv(gym.Env):
     """Morphology bookkeeping and the human viewer, shared by the single envs."""
 
+    #: the robot's reading of a solver spec ("converged" may mean its own setting)
+    resolve_solver = staticmethod(Solver.parse)
+
     def _init_common(self, morphology, motor_noise, render_mode, solver=None):
-        self.solver = Solver.parse(solver)
+        self.solver = self.resolve_solver(solver)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; use one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
@@ -118,10 +121,12 @@ class RobotEnv(gym.Env):
 class RobotVectorEnv(VectorEnv):
     """Seeding and morphology bookkeeping shared by the vector envs."""
 
+    resolve_solver = staticmethod(Solver.parse)     # as RobotEnv's
+
     def __init__(self, num_envs: int, morphology=None, motor_noise: bool = True, solver=None):
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-        self.solver = Solver.parse(solver)
+        self.solver = self.resolve_solver(solver)
         self.num_envs = int(num_envs)
         self.motor_noise = bool(motor_noise)
         adult = Morphology.coerce(morphology) if morphology is not None else Morphology()

@@ -32,8 +32,10 @@ def make_world(morphologies, start_sizes, solver=None) -> World:
 
     :param start_sizes: (n_bodies, n_voxels) the voxels' genetic size factors
         at the start of the episode, checked here.
-    :param solver: a solver name (``"converged"``, the default; ``"paper"``:
-        one 2 ms step of 5 sweeps) or :class:`~devoevo_gym.physics.Solver`.
+    :param solver: a solver name (``"converged"``, the default: for this robot
+        :data:`~devoevo_gym.robots.voxel.CONVERGED_SOLVER`, 8 substeps of 5
+        sweeps; ``"paper"``: one 2 ms step of 5 sweeps) or
+        :class:`~devoevo_gym.physics.Solver`.
     """
     morphologies = [Morphology.coerce(m) for m in morphologies]
     n = int(np.prod(vx.LATTICE))
@@ -42,7 +44,7 @@ def make_world(morphologies, start_sizes, solver=None) -> World:
         raise ValueError(f"start_sizes must have shape ({len(morphologies)}, {n}), got {start_sizes.shape}")
     bodies = [vx.build_body(m, np.ones(n)) for m in morphologies]
     world = World(bodies, gravity=[vx.GRAVITY * m.gravity for m in morphologies], noise_std=0.0,
-                  noise_keys=np.zeros(len(bodies), np.uint64), dt=vx.DT, solver=solver, restitution=0.0,
+                  noise_keys=np.zeros(len(bodies), np.uint64), dt=vx.DT, solver=vx.solver(solver), restitution=0.0,
                   omega=2 * np.pi * vx.FREQUENCY, actuation_step=SETTLE_STEPS, channel_bounds=vx.SCALE_BOUNDS)
     world.set_offsets(np.ones((n, len(bodies))))
     return world
@@ -128,6 +130,8 @@ def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> dict:
 class _VoxelGait:
     """The voxel robot's hooks for the gait envs (see envs.base); no motor noise."""
 
+    resolve_solver = staticmethod(vx.solver)
+
     def _init_voxel_gait(self, encoding):
         self.genes = vx.n_genes(encoding)
         self.encoding = encoding
@@ -194,7 +198,7 @@ class VoxelGaitEnv(_VoxelGait, GaitEnv):
     | encoding   | "evo"   | "evo" or "evo-devo"                       |
     | morphology | adult   | coefficients; the paper's devo-evo develops ``mass`` |
     | render_mode | None   | "rgb_array" or "human"                    |
-    | solver     | "converged" | or "paper" (one 2 ms step of 5 sweeps) |
+    | solver     | "converged" | 8 substeps of 5 sweeps; or "paper" (one 2 ms step of 5 sweeps) |
 
     ## Vectorized environment
     ``gym.make_vec("DevoEvo/VoxelGait-v0", num_envs=N)``: :class:`VoxelGaitVectorEnv`,
@@ -231,6 +235,8 @@ VOXEL_OBS_SIZE = 6 * N_VOXELS + 4
 
 class _VoxelClosedLoop:
     """The voxel robot's timing and hooks for the closed-loop envs (see envs.base)."""
+
+    resolve_solver = staticmethod(vx.solver)
 
     dt = vx.DT
     settle_steps = SETTLE_STEPS
@@ -306,7 +312,7 @@ class VoxelEnv(_VoxelClosedLoop, ClosedLoopEnv):
     | morphology  | adult   | the starting morphology (e.g. ``{"mass": 0.25}``) |
     | frame_skip  | 10      | control steps (2 ms) per env step (20 ms) |
     | render_mode | None    | "rgb_array" or "human"                   |
-    | solver      | "converged" | or "paper" (one 2 ms step of 5 sweeps) |
+    | solver      | "converged" | 8 substeps of 5 sweeps; or "paper" (one 2 ms step of 5 sweeps) |
 
     ## Vectorized environment
     :class:`VoxelVectorEnv` (``gym.make_vec``): all sub-envs in one kernel

@@ -47,7 +47,8 @@ import itertools
 import numpy as np
 
 from devoevo_gym.morphology import Morphology
-from devoevo_gym.physics import Body
+from devoevo_gym.physics import Body, Solver
+from devoevo_gym.physics.solver import SOLVERS
 
 VOXEL = 0.01                 # nominal voxel side (m)
 YOUNG = 5e6                  # Pa
@@ -67,6 +68,21 @@ LATTICE = (4, 4, 3)          # voxels along x (forward: Kriegman's Y), y (latera
 # 0.25 ms steps, 40 random gaits (a chaotic contact process) moved 0.33 body
 # lengths apart on average (0.12 at 0.5 ms), for a mean |distance| of 0.4-0.5.
 DT = 0.002
+#: what ``solver="converged"`` means for this robot: 8 substeps of 5 sweeps a 2 ms step.  The
+#: starfish's 4 x 2 ranks random voxel gaits only 0.59-0.77 alike with the dt/16 reference, where
+#: the dt/8 and dt/16 references agree 0.82-0.95; 8 x 5 passes all six points of the validation
+#: (both encodings, mass 1, 0.25, 0.1; python -m benchmarks.physics --voxel-gaits 200), 2-3x
+#: the sweeps (8 x 2, 4 x 5, 16 x 1, 8 x 3) pass 2-3 of them.  Its springs never need more
+#: substeps (at most 0.5 radians a substep at mass 0.1): the starfish's cap and bound are kept.
+CONVERGED_SOLVER = Solver(substeps=8, iterations=5, relax_iterations=0, max_omega_h=2.0, precision="float32",
+                          max_substeps=16, name="converged")
+
+
+def solver(spec=None) -> Solver:
+    """The solver ``spec`` names for the voxel robot: ``"converged"`` (the default) is
+    :data:`CONVERGED_SOLVER`; ``"paper"`` and spelled-out settings mean what they say."""
+    parsed = Solver.parse(spec)
+    return CONVERGED_SOLVER if parsed is SOLVERS["converged"] else parsed
 SETTLE_TIME = 0.5
 EPISODE_TIME = 10.5
 ACTUATION = 0.14             # TempAmp 39 - TempBase 25 (VX_Environment.cpp) times CTE 0.01
