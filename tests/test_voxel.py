@@ -430,3 +430,17 @@ def test_converged_means_the_voxel_robots_own_setting_everywhere(tmp_path):
                        optimizer_kwargs={"mu": 1, "lam": 2})
     run = run_evolution(config, tmp_path / "run")
     assert json.loads((run / records.CONFIG).read_text())["solver_settings"] == own.settings
+
+
+def test_random_voxel_gaits_rank_as_the_reference_does():
+    """The small version of the voxel convergence check (the whole: python -m benchmarks.physics
+    --voxel-gaits 200): at mass 0.25 its converged setting ranks 24 random gaits as the dt/8
+    reference does (0.93); the starfish's 4 x 2, which it ran until 0.3, did not (0.70)."""
+    from scipy import stats
+
+    from devoevo_gym import validation as v
+
+    light = Morphology(mass=0.25)
+    reference = v.random_voxel_gaits(v.VOXEL_REFERENCE, light, "evo", 24, seed=4)["fitness"]
+    ours = v.random_voxel_gaits("converged", light, "evo", 24, seed=4)["fitness"]
+    assert stats.spearmanr(ours, reference)[0] >= 0.8
