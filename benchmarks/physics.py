@@ -6,8 +6,10 @@
 
 Prints, for each solver, the rest table (zero-amplitude gaits, without and
 with motor noise), the energy table (a passive drop) and the convergence table
-(random gaits against the reference at dt/4 with 20 sweeps, and that reference
-against a finer one), and writes the energy-vs-time figure of mass 1/8.  The
+(random gaits against the reference at dt/8 with 10 sweeps, with the dt/4,
+20-sweep one's agreement as the bar where the dynamics are chaotic; with
+``--voxel-gaits``, the voxel robot's against its dt/16 and dt/8 references),
+and writes the energy-vs-time figure of mass 1/8.  The
 criteria are those of :mod:`devoevo_gym.validation`.  Reference results are
 cached (``--cache``) because they cost 14-28x the default solver.
 """
