@@ -7,7 +7,8 @@
 Prints CPU ms per full 60 s starfish evaluation (12 000 control steps of 5 ms)
 for the default solver at batch sizes 1, 20, 64 and 256 and for the paper's
 literal setting at batch 20 (and the default at mass 1/8, whose rigid links
-take 8 substeps), spring updates per second, a 10.5 s voxel-robot
+take 8 substeps, and on a batch of 20 different morphologies, which cannot share their
+coefficients as a generation's robots do), spring updates per second, a 10.5 s voxel-robot
 evaluation at batch 30 (both solvers), the start-up time of a fresh process
 (numba's on-disk cache), and each peer at its converged setting and at one
 substep: all as ratios to the default solver at batch 20, medians of repeats.
@@ -43,15 +44,18 @@ def _median_cpu(run, repeats: int, clock=time.process_time) -> float:
 
 
 def ours(batch: int, repeats: int = 3, seed: int = 0, solver=DEFAULT_SOLVER, morphology=Morphology()) -> dict:
-    """CPU seconds per evaluation of our engine at a batch size (median of ``repeats``)."""
+    """CPU seconds per evaluation of our engine at a batch size (median of ``repeats``).
+
+    :param morphology: of every robot, or a list of ``batch`` morphologies (of one substep count).
+    """
     solver = Solver.parse(solver)
     rng = np.random.default_rng(seed)
     genotypes = rng.random((batch, sf.N_GENES))
     keys = rng.integers(0, 2**63, batch)
-    seconds = _median_cpu(lambda: run_gaits(make_world([morphology] * batch, keys, solver=solver), genotypes),
-                          repeats)
+    morphologies = list(morphology) if isinstance(morphology, (list, tuple)) else [morphology] * batch
+    seconds = _median_cpu(lambda: run_gaits(make_world(morphologies, keys, solver=solver), genotypes), repeats)
     per_eval = seconds / batch
-    substeps = int(make_world([morphology], keys[:1], solver=solver).lane_substeps[0])   # light robots take more
+    substeps = int(make_world(morphologies[:1], keys[:1], solver=solver).lane_substeps[0])   # light robots take more
     sweeps = substeps * (1 + solver.iterations + solver.relax_iterations)
     updates = len(sf.SPRINGS) * sweeps * sf.EPISODE_STEPS / per_eval
     return {"s_per_eval": per_eval, "evals_per_s": 1 / per_eval, "spring_updates_per_s": updates}
@@ -117,6 +121,9 @@ def main(argv=None):
     if not args.quick:      # what developmental runs start from: 8 substeps resolve its rigid links
         rows.insert(3, (f"devoevo-gym, {DEFAULT_SOLVER}, mass 1/8, batch 20",
                         ours(20, args.repeats, morphology=Morphology(mass=0.125))))
+        # a generation shares one morphology, and the kernel its coefficients; mixed batches do not
+        rows.insert(4, (f"devoevo-gym, {DEFAULT_SOLVER}, 20 morphologies",
+                        ours(20, args.repeats, morphology=[Morphology(stiffness=1 + i / 20) for i in range(20)])))
     reference = rows[1][1]["s_per_eval"]
     for label, r in rows:
         print(f"{label:44s} {r['s_per_eval'] * 1e3:12.2f} {r['evals_per_s']:13.1f} "

@@ -286,3 +286,21 @@ def test_a_robot_moves_the_same_whatever_robots_share_its_world(rng):
     light.run(500)
     adults.run(500)
     assert np.array_equal(adults.pos[..., 1], light.pos[..., 0])
+
+
+def test_one_morphology_takes_the_shared_coefficient_path_bit_for_bit(rng):
+    """A batch of one morphology (a generation) loads its masses and spring coefficients once a
+    particle or spring instead of once a lane; beside a robot of another morphology the same robots
+    take the general path, and move the same, bit for bit.  copy_lanes keeps the flag true."""
+    genotypes = rng.random((9, sf.N_GENES))
+    keys = rng.integers(0, 2**63, 9)
+    shared = make_world([Morphology()] * 8, keys[:8])
+    mixed = make_world([Morphology()] * 8 + [Morphology(stiffness=2)], keys)
+    assert shared.system.uniform and not mixed.system.uniform
+    assert mixed.lane_substeps.tolist() == [4] * len(mixed.lane_substeps)     # one group, one kernel call
+    assert np.array_equal(run_gaits(shared, genotypes[:8], steps=2000)["fitness"],
+                          run_gaits(mixed, genotypes, steps=2000)["fitness"][:8])
+    shared.copy_lanes(mixed, [8], [0])
+    assert not shared.system.uniform
+    shared.copy_lanes(mixed, [1], [0])
+    assert shared.system.uniform

@@ -48,6 +48,10 @@ gamma              (S, B) real   softness 1/(h (c + h k)) (per substep h)
 soft_mass          (S, B) real   1/(W + gamma), W = 1/m_a + 1/m_b
 bias_coef          (S, B) real   h k gamma: turns length error into velocity bias
 link_mass          (S, B) real   1/W, the rigid links' mass in the relax sweeps
+uniform            bool          True: every lane has the same masses and spring
+                                 coefficients (one morphology, as in a generation);
+                                 the sweeps then load them once a particle or
+                                 spring (lane 0's) instead of once a lane
 act_spring         (M,)          index of each actuated spring (muscle)
 act_channel        (M, K)        the K channels that drive it
 act_rest0          (M, B)        rest = rest0 + sum_k gain[k] * channel[k]
@@ -96,7 +100,7 @@ System = namedtuple("System", [
     "dt", "substeps", "iterations", "relax_iterations", "restitution", "bounce_speed", "sliding_speed",
     "omega", "actuation_step",
     "inv_mass", "mass", "radius", "mu", "drag", "gravity",
-    "spring_a", "spring_b", "rigid", "gamma", "soft_mass", "bias_coef", "link_mass",
+    "spring_a", "spring_b", "rigid", "gamma", "soft_mass", "bias_coef", "link_mass", "uniform",
     "act_spring", "act_channel", "act_rest0", "act_gain", "ch_lo", "ch_hi", "track_nodes"])
 Gait = namedtuple("Gait", ["offset", "amp", "cos", "sin", "noise_std", "noise_key"])
 State = namedtuple("State", ["pos", "vel", "rest", "impulse", "angle", "heading"])
@@ -160,40 +164,102 @@ def _unit_normal(key, counter):
     return (s - 131070.0) * _INV_STD4
 
 
-@njit(**_JIT)
-def _solve_contacts(pos, vel, sy, target_vn, friction, acc_n, acc_t):
-    """One Gauss-Seidel sweep over the floor contacts of every particle."""
+@njit(cache=True, inline="always")
+def _contact_impulse(vel, target_vn, friction, acc_n, acc_t, n, b, mass, inv_mass):
+    """Solve particle ``n``'s floor contact in lane ``b`` (one Gauss-Seidel update)."""
     real = acc_n.dtype.type
-    D = len(pos)
+    D = len(vel)
     up = D - 1
-    N, B = pos[0].shape
+    # normal impulse: never into the floor, never pulling
+    li = -mass * (vel[up][n, b] - target_vn[n, b])
+    new_n = max(acc_n[n, b] + li, real(0.0))
+    vel[up][n, b] += (new_n - acc_n[n, b]) * inv_mass
+    acc_n[n, b] = new_n
+    # Coulomb friction: tangential impulse within mu * normal impulse
+    # (an interval in 2D, a disc in 3D; D is a compile-time constant)
+    limit = friction[n, b] * new_n
+    if D == 2:
+        t = acc_t[0, n, b] - mass * vel[0][n, b]
+        t = min(max(t, -limit), limit)
+        vel[0][n, b] += (t - acc_t[0, n, b]) * inv_mass
+        acc_t[0, n, b] = t
+    else:
+        norm2 = real(0.0)
+        for d in range(up):
+            t = acc_t[d, n, b] - mass * vel[d][n, b]
+            norm2 += t * t
+        scale = limit / np.sqrt(norm2)   # inf or nan when norm2 == 0
+        scale = scale if scale < real(1.0) else real(1.0)
+        for d in range(up):
+            t = (acc_t[d, n, b] - mass * vel[d][n, b]) * scale
+            vel[d][n, b] += (t - acc_t[d, n, b]) * inv_mass
+            acc_t[d, n, b] = t
+
+
+@njit(**_JIT)
+def _solve_contacts(vel, sy, target_vn, friction, acc_n, acc_t):
+    """One Gauss-Seidel sweep over the floor contacts of every particle."""
+    N, B = vel[0].shape
     mass, inv_mass = sy.mass, sy.inv_mass
     for n in range(N):
-        for b in range(B):
-            # normal impulse: never into the floor, never pulling
-            li = -mass[n, b] * (vel[up][n, b] - target_vn[n, b])
-            new_n = max(acc_n[n, b] + li, real(0.0))
-            vel[up][n, b] += (new_n - acc_n[n, b]) * inv_mass[n, b]
-            acc_n[n, b] = new_n
-            # Coulomb friction: tangential impulse within mu * normal impulse
-            # (an interval in 2D, a disc in 3D; D is a compile-time constant)
-            limit = friction[n, b] * new_n
-            if D == 2:
-                t = acc_t[0, n, b] - mass[n, b] * vel[0][n, b]
-                t = min(max(t, -limit), limit)
-                vel[0][n, b] += (t - acc_t[0, n, b]) * inv_mass[n, b]
-                acc_t[0, n, b] = t
-            else:
-                norm2 = real(0.0)
-                for d in range(up):
-                    t = acc_t[d, n, b] - mass[n, b] * vel[d][n, b]
-                    norm2 += t * t
-                scale = limit / np.sqrt(norm2)   # inf or nan when norm2 == 0
-                scale = scale if scale < real(1.0) else real(1.0)
-                for d in range(up):
-                    t = (acc_t[d, n, b] - mass[n, b] * vel[d][n, b]) * scale
-                    vel[d][n, b] += (t - acc_t[d, n, b]) * inv_mass[n, b]
-                    acc_t[d, n, b] = t
+        if sy.uniform:
+            m, im = mass[n, 0], inv_mass[n, 0]
+            for b in range(B):
+                _contact_impulse(vel, target_vn, friction, acc_n, acc_t, n, b, m, im)
+        else:
+            for b in range(B):
+                _contact_impulse(vel, target_vn, friction, acc_n, acc_t, n, b, mass[n, b], inv_mass[n, b])
+
+
+@njit(cache=True, inline="always")
+def _particles(sy, s):
+    """Spring ``s``'s particles, as unsigned indices: a signed index loaded from an array costs
+    every lane loop a negative-index wraparound in each of its address computations."""
+    return np.uint64(sy.spring_a[s]), np.uint64(sy.spring_b[s])
+
+
+@njit(cache=True, inline="always")
+def _geometry(pos, rest, dirs, bias, s, b, a, e, bias_coef):
+    """Spring ``s``'s direction and soft bias in lane ``b``, from the positions."""
+    real = dirs.dtype.type
+    # positions are float64, their difference is small: the solver's precision from here
+    length2 = real(0.0)
+    for d in range(len(pos)):
+        delta = real(pos[d][e, b] - pos[d][a, b])
+        length2 += delta * delta
+    length = np.sqrt(length2)
+    bias[s, b] = (length - rest[s, b]) * bias_coef
+    inv_length = real(1.0) / length if length > real(1e-12) else real(0.0)
+    for d in range(len(pos)):
+        dirs[d, s, b] = real(pos[d][e, b] - pos[d][a, b]) * inv_length
+
+
+@njit(cache=True, inline="always")
+def _relative_speed(vel, dirs, s, b, a, e):
+    """Lane ``b``'s speed of extension of spring ``s`` (particles ``a``, ``e``)."""
+    cdot = dirs.dtype.type(0.0)
+    for d in range(len(vel)):
+        cdot += dirs[d, s, b] * (vel[d][e, b] - vel[d][a, b])
+    return cdot
+
+
+@njit(cache=True, inline="always")
+def _apply_impulse(vel, dirs, s, b, a, e, li, inv_mass_a, inv_mass_e):
+    """Add impulse ``li`` along spring ``s`` to its particles' velocities in lane ``b``."""
+    la = li * inv_mass_a
+    le = li * inv_mass_e
+    for d in range(len(vel)):
+        u = dirs[d, s, b]
+        vel[d][a, b] -= la * u
+        vel[d][e, b] += le * u
+
+
+@njit(cache=True, inline="always")
+def _soft_impulse(vel, dirs, bias, impulse, s, b, a, e, soft_mass, gamma, inv_mass_a, inv_mass_e):
+    """Solve spring ``s``'s soft constraint in lane ``b`` (one Gauss-Seidel update)."""
+    li = -soft_mass * (_relative_speed(vel, dirs, s, b, a, e) + bias[s, b] + gamma * impulse[s, b])
+    impulse[s, b] += li
+    _apply_impulse(vel, dirs, s, b, a, e, li, inv_mass_a, inv_mass_e)
 
 
 @njit(**_JIT)
@@ -203,30 +269,26 @@ def _solve_springs(vel, sy, dirs, bias, impulse, relax):
     :param relax: rigid links are solved as pure velocity constraints (no
         position bias, no softness), the elastic springs as always.
     """
-    real = impulse.dtype.type
-    D = len(vel)
     S, B = impulse.shape
-    inv_mass, spring_a, spring_b = sy.inv_mass, sy.spring_a, sy.spring_b
+    inv_mass = sy.inv_mass
     soft_mass, gamma, link_mass = sy.soft_mass, sy.gamma, sy.link_mass
     for s in range(S):
-        a = spring_a[s]
-        e = spring_b[s]
-        hard = relax and sy.rigid[s]
-        for b in range(B):
-            cdot = real(0.0)
-            for d in range(D):
-                cdot += dirs[d, s, b] * (vel[d][e, b] - vel[d][a, b])
-            if hard:
-                li = -link_mass[s, b] * cdot
-            else:
-                li = -soft_mass[s, b] * (cdot + bias[s, b] + gamma[s, b] * impulse[s, b])
-            impulse[s, b] += li
-            la = li * inv_mass[a, b]
-            le = li * inv_mass[e, b]
-            for d in range(D):
-                u = dirs[d, s, b]
-                vel[d][a, b] -= la * u
-                vel[d][e, b] += le * u
+        a, e = _particles(sy, s)
+        if relax and sy.rigid[s]:
+            for b in range(B):
+                li = -link_mass[s, b] * _relative_speed(vel, dirs, s, b, a, e)
+                impulse[s, b] += li
+                _apply_impulse(vel, dirs, s, b, a, e, li, inv_mass[a, b], inv_mass[e, b])
+        elif sy.uniform:
+            # every lane has the same coefficients: load them once, not once a lane
+            # (the sweeps are bound by loads and stores)
+            sm, g, ia, ie = soft_mass[s, 0], gamma[s, 0], inv_mass[a, 0], inv_mass[e, 0]
+            for b in range(B):
+                _soft_impulse(vel, dirs, bias, impulse, s, b, a, e, sm, g, ia, ie)
+        else:
+            for b in range(B):
+                _soft_impulse(vel, dirs, bias, impulse, s, b, a, e, soft_mass[s, b], gamma[s, b],
+                              inv_mass[a, b], inv_mass[e, b])
 
 
 @njit(**_JIT)
@@ -241,12 +303,12 @@ def simulate(sy, gait, state, step0, n_steps):
         identical to one call.
     """
     pos, vel, rest, impulse = state.pos, state.vel, state.rest, state.impulse
-    inv_mass, radius, spring_a, spring_b = sy.inv_mass, sy.radius, sy.spring_a, sy.spring_b
+    inv_mass, radius = sy.inv_mass, sy.radius
     bias_coef = sy.bias_coef
     D = len(pos)
     up = D - 1
     N, B = pos[0].shape
-    S = spring_a.shape[0]
+    S = sy.spring_a.shape[0]
     M, K = sy.act_channel.shape
     C = gait.offset.shape[0]
     T = sy.track_nodes.shape[0]
@@ -328,34 +390,29 @@ def simulate(sy, gait, state, step0, n_steps):
 
             # --- spring geometry, bias and warm start ------------------------
             for s in range(S):
-                a = spring_a[s]
-                e = spring_b[s]
-                for b in range(B):
-                    # positions are float64, their difference is small: the solver's precision from here
-                    length2 = real(0.0)
-                    for d in range(D):
-                        delta = real(pos[d][e, b] - pos[d][a, b])
-                        length2 += delta * delta
-                    length = np.sqrt(length2)
-                    bias[s, b] = (length - rest[s, b]) * bias_coef[s, b]
-                    inv_length = real(1.0) / length if length > real(1e-12) else real(0.0)
-                    for d in range(D):
-                        dirs[d, s, b] = real(pos[d][e, b] - pos[d][a, b]) * inv_length
+                a, e = _particles(sy, s)
+                if sy.uniform:
+                    bc = bias_coef[s, 0]
+                    for b in range(B):
+                        _geometry(pos, rest, dirs, bias, s, b, a, e, bc)
+                else:
+                    for b in range(B):
+                        _geometry(pos, rest, dirs, bias, s, b, a, e, bias_coef[s, b])
                 # warm start, in a loop of its own: it writes velocities, which
                 # the loop above would otherwise have to check against positions
-                for b in range(B):
-                    pa = impulse[s, b] * inv_mass[a, b]
-                    pe = impulse[s, b] * inv_mass[e, b]
-                    for d in range(D):
-                        u = dirs[d, s, b]
-                        vel[d][a, b] -= pa * u
-                        vel[d][e, b] += pe * u
+                if sy.uniform:
+                    ia, ie = inv_mass[a, 0], inv_mass[e, 0]
+                    for b in range(B):
+                        _apply_impulse(vel, dirs, s, b, a, e, impulse[s, b], ia, ie)
+                else:
+                    for b in range(B):
+                        _apply_impulse(vel, dirs, s, b, a, e, impulse[s, b], inv_mass[a, b], inv_mass[e, b])
 
             # --- sequential impulses (Gauss-Seidel) --------------------------
             # contacts first, springs last: the last word goes to the springs,
             # which keeps rigid springs within ~2 % through tentacle impacts
             for _it in range(sy.iterations):
-                _solve_contacts(pos, vel, sy, target_vn, friction, acc_n, acc_t)
+                _solve_contacts(vel, sy, target_vn, friction, acc_n, acc_t)
                 _solve_springs(vel, sy, dirs, bias, impulse, False)
 
             # --- symplectic Euler, then put sunk particles back on the floor -
@@ -378,7 +435,7 @@ def simulate(sy, gait, state, step0, n_steps):
             # Contacts keep this substep's targets: re-targeting them on the new
             # gap would brake a particle before the substep in which it bounces.
             for _it in range(sy.relax_iterations):
-                _solve_contacts(pos, vel, sy, target_vn, friction, acc_n, acc_t)
+                _solve_contacts(vel, sy, target_vn, friction, acc_n, acc_t)
                 _solve_springs(vel, sy, dirs, bias, impulse, True)
 
         # --- tracking: unwrapped body angle ---------------------------------

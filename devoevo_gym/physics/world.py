@@ -206,7 +206,7 @@ class World:
             drag=np.ascontiguousarray(np.exp(-h * stack(lambda b: b.drag) / mass), dtype=real),
             gravity=pad(gravity, real),
             spring_a=spring_a, spring_b=spring_b, rigid=np.ascontiguousarray(first.rigid),
-            gamma=gamma, soft_mass=soft_mass, bias_coef=bias_coef, link_mass=link_mass,
+            gamma=gamma, soft_mass=soft_mass, bias_coef=bias_coef, link_mass=link_mass, uniform=False,
             act_spring=np.ascontiguousarray(first.muscle_springs, dtype=np.int64), act_channel=act_channel,
             act_rest0=stack(lambda b: b.muscle_rest0),
             act_gain=stack(lambda b: np.asarray(b.muscle_gain, dtype=float).reshape(act_channel.shape)),
@@ -215,6 +215,7 @@ class World:
         shape = (first.n_channels, width)
         self.gait = Gait(offset=np.zeros(shape), amp=np.zeros(shape), cos=np.ones(shape), sin=np.zeros(shape),
                          noise_std=pad(noise_std), noise_key=pad(noise_keys, np.uint64))
+        self._check_uniform()
         up = pos.shape[0] - 1
         tracked = self.system.track_nodes
         heading = pos[:, tracked[0]] - pos[:, tracked].mean(axis=1)
@@ -243,6 +244,15 @@ class World:
     ch_sin = property(lambda self: self.gait.sin)
     noise_key = property(lambda self: self.gait.noise_key)
 
+    def _check_uniform(self):
+        """Tell the kernel whether every lane has the same masses and spring coefficients (one
+        morphology in the whole batch, as in a generation): it then loads them once a particle or
+        spring instead of once a lane."""
+        sy = self.system
+        same = all(np.array_equal(x, np.broadcast_to(x[..., :1], x.shape))
+                   for x in (sy.mass, sy.inv_mass, sy.gamma, sy.soft_mass, sy.bias_coef))
+        self.system = self.system._replace(uniform=same)
+
     def _lane_arrays(self):
         """Every array whose last axis is the batch: what a lane's state consists of."""
         arrays = [self.pos, self.vel, self.state.rest, self.state.impulse, self.state.angle, self.state.heading,
@@ -263,6 +273,7 @@ class World:
         source_lanes = np.asarray(source_lanes, dtype=np.int64)
         for mine, theirs in zip(self._lane_arrays(), source._lane_arrays()):
             mine[..., lanes] = theirs[..., source_lanes]
+        self._check_uniform()
         with np.errstate(over="ignore"):
             shift = np.uint64((source.step - self.step) % 2**64) * np.uint64(self.ch_offset.shape[0])
             self.noise_key[lanes] = self.noise_key[lanes] + shift * np.uint64(0x9E3779B97F4A7C15)
