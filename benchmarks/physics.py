@@ -11,12 +11,15 @@ with motor noise), the energy table (a passive drop) and the convergence table
 ``--voxel-gaits``, the voxel robot's against its dt/16 and dt/8 references),
 and writes the energy-vs-time figure of mass 1/8.  The
 criteria are those of :mod:`devoevo_gym.validation`.  Reference results are
-cached (``--cache``) because they cost 14-28x the default solver.
+cached (``--cache``) because they cost 14-28x the default solver, keyed by
+their solver and by a fingerprint of what the engine computes with it (a
+change of the numerics recomputes them); the solvers under test always run.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import time
 from pathlib import Path
@@ -24,9 +27,41 @@ from pathlib import Path
 import numpy as np
 
 from devoevo_gym import validation as v
+from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import DEFAULT_SOLVER, Solver
 
 NOISE_SEEDS = tuple(range(8))
+
+
+@functools.cache
+def engine_fingerprint(solver: Solver, robot: str = "starfish") -> str:
+    """A hash of what the engine computes with ``solver``: 400 steps (settling, then gaits
+    with motor noise) of three starfish, or 400 steps of two voxel robots settling.
+
+    Cached results are keyed by it: a change of the engine's numerics recomputes them, a
+    change that keeps every bit (a refactor, a faster kernel) does not.
+    """
+    rng = np.random.default_rng(0)
+    if robot == "voxel":
+        from devoevo_gym.envs.voxel import make_world as voxel_world
+        from devoevo_gym.robots import voxel as vx
+
+        genes = vx.decode(rng.random((2, vx.n_genes("evo"))))
+        world = voxel_world([Morphology()] * 2, genes["size_start"], solver)
+        world.run(400)
+    else:
+        from devoevo_gym.envs.starfish import make_world, run_gaits
+        from devoevo_gym.robots import starfish as sf
+
+        morphologies = [Morphology(), Morphology(mass=0.125), Morphology(stiffness=4)]
+        world = make_world(morphologies, rng.integers(0, 2**63, 3), solver=solver)
+        run_gaits(world, rng.random((3, sf.N_GENES)), steps=400)
+    return hashlib.sha1(world.pos.tobytes() + world.vel.tobytes()).hexdigest()[:12]
+
+
+def _key(kind: str, solver: Solver, *parts, robot: str = "starfish") -> str:
+    """The cache key of ``solver``'s results of one kind: its settings and what the engine computes with them."""
+    return ":".join(map(str, (kind, solver.spec, engine_fingerprint(solver, robot), *parts)))
 
 
 def _cached(cache: Path | None, key: str, compute):
@@ -89,13 +124,13 @@ def _convergence_row(label: str, result: dict, reference: dict, coarse: dict) ->
             f"{row['spearman']:.2f} ({agreement:.2f}) | {'pass' if passed else 'FAIL'} |"), passed
 
 
-def convergence_table(solver: Solver, refs: dict, finer: dict, gaits: int, cache) -> tuple[list[str], bool]:
+def convergence_table(solver: Solver, refs: dict, finer: dict, gaits: int) -> tuple[list[str], bool]:
     """Random gaits against the finer reference (dt/8): the dt/4 one is not converged in the
     upper tail (its 90th percentile is 7-12 % above dt/8's); their Spearman agreement is the
     bar where the dynamics are chaotic."""
     rows, ok = [], True
     for name, morphology in v.CONVERGENCE.items():
-        result = _cached(cache, f"gaits:{solver.settings}:{name}:{gaits}", lambda m=morphology: v.random_gaits(solver, m, gaits))
+        result = v.random_gaits(solver, morphology, gaits)
         row, passed = _convergence_row(name, result, finer[name], refs[name])
         rows.append(row)
         ok &= passed
@@ -110,9 +145,9 @@ def voxel_convergence_table(solver: Solver, gaits: int, cache) -> tuple[list[str
             def run(s, m=morphology, e=encoding):
                 return v.random_voxel_gaits(s, m, e, gaits)
 
-            coarse = _cached(cache, f"voxel:{v.VOXEL_REFERENCE.spec}:{encoding}:{name}:{gaits}",
+            coarse = _cached(cache, _key("voxel", v.VOXEL_REFERENCE, encoding, name, gaits, robot="voxel"),
                              lambda: run(v.VOXEL_REFERENCE))
-            fine = _cached(cache, f"voxel:{v.VOXEL_FINER_REFERENCE.spec}:{encoding}:{name}:{gaits}",
+            fine = _cached(cache, _key("voxel", v.VOXEL_FINER_REFERENCE, encoding, name, gaits, robot="voxel"),
                            lambda: run(v.VOXEL_FINER_REFERENCE))
             row, passed = _convergence_row(f"{encoding}, {name}", run(solver), fine, coarse)
             rows.append(row)
@@ -157,8 +192,8 @@ def main(argv=None) -> int:
     solvers = [Solver.parse(s) for s in (args.solver or [DEFAULT_SOLVER, "paper"])]
 
     start = time.perf_counter()
-    reference = _cached(args.cache, "rest:" + v.REFERENCE.spec, lambda: v.rest(v.REFERENCE, v.GRID.values()))
-    noisy_reference = _cached(args.cache, "noisy-rest:" + v.REFERENCE.spec, lambda: v.rest(
+    reference = _cached(args.cache, _key("rest", v.REFERENCE), lambda: v.rest(v.REFERENCE, v.GRID.values()))
+    noisy_reference = _cached(args.cache, _key("noisy-rest", v.REFERENCE), lambda: v.rest(
         v.REFERENCE, v.GRID.values(), seeds=NOISE_SEEDS, noise=True))
     lines = [f"References: `{v.REFERENCE.spec}` (dt/4, {v.REFERENCE.sweeps} sweeps a 5 ms step) for rest and "
              f"energy; `{v.FINER_REFERENCE.spec}` (dt/8, {v.FINER_REFERENCE.sweeps} sweeps) for random gaits, "
@@ -179,13 +214,13 @@ def main(argv=None) -> int:
               "max turns, noise (ref.)"], *rest_table(solver, reference, noisy_reference))
     gait_columns = ["median (ref.)", "90th percentile (ref.)", "KS p", "rolling (ref.)", "Spearman (dt/4 reference's)"]
     if not args.skip_convergence:
-        refs, finer = ({name: _cached(args.cache, f"gaits:{r.spec}:{name}:{args.gaits}",
+        refs, finer = ({name: _cached(args.cache, _key("gaits", r, name, args.gaits),
                                       lambda m=m, r=r: v.random_gaits(r, m, args.gaits))
                         for name, m in v.CONVERGENCE.items()} for r in (v.REFERENCE, v.FINER_REFERENCE))
         for solver in solvers:
             emit(solver, f"convergence, {args.gaits} random gaits with motor noise (m), against "
                          f"`{v.FINER_REFERENCE.spec}`", ["morphology", *gait_columns],
-                 *convergence_table(solver, refs, finer, args.gaits, args.cache))
+                 *convergence_table(solver, refs, finer, args.gaits))
     if args.voxel_gaits:
         for solver in solvers:
             emit(solver, f"voxel robot, convergence, {args.voxel_gaits} random gaits (body lengths), against "

@@ -126,3 +126,25 @@ def test_convergence_criteria_count_rolling_within_three_points_inclusive():
     assert not v.convergence_passes(dict(row, p90_error=0.11), reference_agreement=0.9)
     assert v.convergence_passes(dict(row, spearman=0.55), reference_agreement=0.59)   # chaotic: the references' bar
     assert not v.convergence_passes(dict(row, spearman=0.53), reference_agreement=0.59)
+
+
+def test_cached_references_are_keyed_by_what_the_engine_computes(tmp_path, monkeypatch):
+    """benchmarks.physics caches its references under a fingerprint of the engine's numerics:
+    the same engine finds them, an engine that computes other numbers recomputes them."""
+    from benchmarks import physics
+
+    paper = Solver.parse("paper")
+    assert physics.engine_fingerprint.__wrapped__(paper) == physics.engine_fingerprint(paper)   # deterministic
+    assert physics.engine_fingerprint(paper) != physics.engine_fingerprint(Solver.parse(DEFAULT_SOLVER))
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return {"x": np.arange(3)}
+
+    physics._cached(tmp_path, physics._key("rest", paper), compute)
+    physics._cached(tmp_path, physics._key("rest", paper), compute)
+    assert len(calls) == 1
+    monkeypatch.setattr(physics, "engine_fingerprint", lambda solver, robot="starfish": "another engine")
+    physics._cached(tmp_path, physics._key("rest", paper), compute)
+    assert len(calls) == 2
