@@ -489,3 +489,17 @@ def test_the_science_study_file_is_issue_14s_design(tmp_path):
     # cohorts of 3 seeds of one condition, still seed by seed
     groups = cohorts(tasks)
     assert [len(g) for g in groups[:7]] == [3] * 7 and [c.seed for c, _ in groups[0]] == [1, 2, 3]
+
+
+def test_the_figure_3_file_runs_the_same_runs_as_the_study(tmp_path):
+    """examples/science_figure3.toml is the study's Figure 3B/C conditions alone: the same run
+    configurations in the same folders, so either file resumes the other's runs."""
+    from agents.experiment import experiment_tasks, load_experiment
+
+    examples = Path(__file__).parents[1] / "examples"
+    study, _, _ = experiment_tasks(load_experiment(examples / "science.toml"), tmp_path)
+    figure3, dirs, _ = experiment_tasks(load_experiment(examples / "science_figure3.toml"), tmp_path)
+    assert [d.name for d in dirs] == ["adult", "muscle0.5"]
+    same = {str(d): c for c, d in study if d.parent.name in ("adult", "muscle0.5")}
+    assert len(figure3) == len(same) == 40
+    assert all(same[str(d)] == c for c, d in figure3)
