@@ -100,7 +100,8 @@ def paired_test(a, b) -> dict:
     """
     a, b = np.asarray(a, float), np.asarray(b, float)
     d = b - a
-    out = {"n": len(d), "mean_difference": float(d.mean()) if len(d) else float("nan"),
+    out = {"n": len(d), "higher": int((d > 0).sum()),
+           "mean_difference": float(d.mean()) if len(d) else float("nan"),
            "shapiro_p": float("nan"), "wilcoxon_p": float("nan")}
     if len(d) >= 3:
         out["shapiro_p"] = float(stats.shapiro(d).pvalue)
@@ -109,12 +110,31 @@ def paired_test(a, b) -> dict:
     return out
 
 
-def paired_by_seed(final: pd.DataFrame, reference: str, other: str) -> dict:
-    """:func:`paired_test` of ``other`` against ``reference`` on their common seeds."""
-    a = final[final.condition == reference].set_index("seed").final
-    b = final[final.condition == other].set_index("seed").final
+def _common_seeds(table: pd.DataFrame, reference: str, other: str, column: str):
+    a = table[table.condition == reference].set_index("seed")[column]
+    b = table[table.condition == other].set_index("seed")[column]
     seeds = a.index.intersection(b.index)
-    return paired_test(a.loc[seeds].to_numpy(), b.loc[seeds].to_numpy())
+    return a.loc[seeds].to_numpy(), b.loc[seeds].to_numpy()
+
+
+def paired_by_seed(table: pd.DataFrame, reference: str, other: str, column: str = "final") -> dict:
+    """:func:`paired_test` of ``other`` against ``reference`` on their common seeds, of
+    ``column`` (final fitness by default; or, say, a genealogy summary's ``genealogy_distance``)."""
+    return paired_test(*_common_seeds(table, reference, other, column))
+
+
+def paired_rolling(table: pd.DataFrame, reference: str, other: str) -> dict:
+    """Do ``other``'s champions roll more often than ``reference``'s on the same seeds?
+
+    The exact McNemar test: of the discordant pairs (one champion rolls, the other does
+    not), how many roll in ``other``, against a fair coin (two-sided binomial test).
+    """
+    a, b = (x.astype(bool) for x in _common_seeds(table, reference, other, "rolled"))
+    only_other, only_reference = int((b & ~a).sum()), int((a & ~b).sum())
+    discordant = only_other + only_reference
+    p = float(stats.binomtest(only_other, discordant).pvalue) if discordant else 1.0
+    return {"n": len(a), "reference": int(a.sum()), "other": int(b.sum()),
+            "only_other": only_other, "only_reference": only_reference, "mcnemar_p": p}
 
 
 def stars(p: float, alpha: float = ALPHA) -> str:
@@ -767,6 +787,21 @@ def report(condition_dirs, out, at: int | None = None) -> Path:
         lines.append(f"| {c} | {len(f)} | {gens} | {mean:.2f} ± {half:.2f} | {f.final.median():.2f} | {p} | "
                      f"{shapiro} | {int(f.rolled.sum())}/{len(f)} | {g.mean():.2f} | "
                      f"{corr.loc[c, 'pearson_r']:.2f} |")
+    if len(conditions) > 1:
+        lines += ["", f"## Paired against `{conditions[0]}`, seed by seed", "",
+                  "Pairs: the common seeds on which the condition's value is higher. Wilcoxon signed-rank "
+                  "p for final fitness and genealogy distance; exact McNemar p for rolling (a two-sided "
+                  "binomial test on the pairs where one champion rolls and the other does not).", "",
+                  "| condition | seeds | final fitness higher | p | genealogy distance higher | p | "
+                  f"rolling ({conditions[0]} → condition) | McNemar p |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for c in conditions[1:]:
+            fit = paired_by_seed(final, conditions[0], c)
+            gen = paired_by_seed(summary, conditions[0], c, column="genealogy_distance")
+            roll = paired_rolling(final, conditions[0], c)
+            lines.append(f"| {c} | {fit['n']} | {fit['higher']}/{fit['n']} | {fit['wilcoxon_p']:.3g} | "
+                         f"{gen['higher']}/{gen['n']} | {gen['wilcoxon_p']:.3g} | "
+                         f"{roll['reference']} → {roll['other']} of {roll['n']} | {roll['mcnemar_p']:.3g} |")
     lines += ["", "## Figures", ""]
     for name in figures:
         lines.append(f"![{name}]({name}.png)")

@@ -131,6 +131,21 @@ def test_paired_test_detects_a_known_effect():
                           "final": [1.0, 2.0, 3.0, 5.0, 4.0, 100.0]})
     assert analysis.paired_by_seed(final, "a", "b")["n"] == 2
     assert analysis.paired_by_seed(final, "a", "b")["mean_difference"] == pytest.approx(2.0)
+    assert analysis.paired_by_seed(final, "a", "b")["higher"] == 2
+    # any column: a genealogy summary's distances
+    final["genealogy_distance"] = [3.0, 1.0, 1.0, 0.5, 2.0, 0.0]
+    assert analysis.paired_by_seed(final, "a", "b", column="genealogy_distance")["higher"] == 1
+
+
+def test_paired_rolling_is_the_exact_mcnemar_test():
+    seeds = list(range(1, 11))
+    table = pd.DataFrame({"condition": ["a"] * 10 + ["b"] * 10, "seed": seeds + seeds,
+                          "rolled": [False] * 9 + [True] + [True] * 8 + [False, True]})
+    t = analysis.paired_rolling(table, "a", "b")
+    # seed 10 rolls in both (concordant); 8 pairs roll in b alone, none in a alone: p = 2 / 2**8
+    assert (t["n"], t["reference"], t["other"], t["only_other"], t["only_reference"]) == (10, 1, 9, 8, 0)
+    assert t["mcnemar_p"] == pytest.approx(2 / 2 ** 8)
+    assert analysis.paired_rolling(table, "a", "a")["mcnemar_p"] == 1.0      # no discordant pair
 
 
 def test_confidence_intervals():
@@ -212,6 +227,11 @@ def test_report_on_a_tiny_real_run(tmp_path):
             assert (tmp_path / "report" / f"{name}.{ext}").stat().st_size > 5_000
         assert f"({name}.png)" in report
     assert "| adult | 3 | 3 |" in report and "| mass0.125 | 3 | 3 |" in report
+    assert "## Paired against `adult`, seed by seed" in report
+    paired = report.split("seed by seed")[1]
+    row = next(line for line in paired.splitlines() if line.startswith("| mass0.125 |")).split(" | ")
+    assert row[1] == "3" and row[2].endswith("/3") and row[4].endswith("/3") and row[6].endswith("of 3")
+    assert 0 < float(row[7].strip(" |")) <= 1                        # the McNemar p
     assert cli_main(["report", str(tmp_path / "nothing"), "--out", str(tmp_path / "r2")]) == 2
     # as of generation 2 (the end of development): a run that has not got there is left out, and said so
     short = ["--generations", "1", "--seeds", "4", "--population", "1+2", "--episode-time", "12", "--quiet"]
