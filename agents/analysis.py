@@ -137,6 +137,11 @@ def paired_rolling(table: pd.DataFrame, reference: str, other: str) -> dict:
             "only_other": only_other, "only_reference": only_reference, "mcnemar_p": p}
 
 
+def _p(p: float) -> str:
+    """A p-value for a table; "—" where there is none (every pair equal)."""
+    return f"{p:.3g}" if np.isfinite(p) else "—"
+
+
 def stars(p: float, alpha: float = ALPHA) -> str:
     if not np.isfinite(p) or p >= alpha:
         return "n.s."
@@ -799,8 +804,8 @@ def report(condition_dirs, out, at: int | None = None) -> Path:
             fit = paired_by_seed(final, conditions[0], c)
             gen = paired_by_seed(summary, conditions[0], c, column="genealogy_distance")
             roll = paired_rolling(final, conditions[0], c)
-            lines.append(f"| {c} | {fit['n']} | {fit['higher']}/{fit['n']} | {fit['wilcoxon_p']:.3g} | "
-                         f"{gen['higher']}/{gen['n']} | {gen['wilcoxon_p']:.3g} | "
+            lines.append(f"| {c} | {fit['n']} | {fit['higher']}/{fit['n']} | {_p(fit['wilcoxon_p'])} | "
+                         f"{gen['higher']}/{gen['n']} | {_p(gen['wilcoxon_p'])} | "
                          f"{roll['reference']} → {roll['other']} of {roll['n']} | {roll['mcnemar_p']:.3g} |")
     lines += ["", "## Figures", ""]
     for name in figures:
