@@ -778,6 +778,7 @@ def report(condition_dirs, out, at: int | None = None) -> Path:
              "| condition | runs | generations | final fitness (mean ± 99 % CI) | median | p vs first | "
              "Shapiro p | rolling | genealogy distance | r (genealogy, fitness) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
+    fitness_pairs = {c: paired_by_seed(final, conditions[0], c) for c in conditions[1:]}
     for c in conditions:
         f = final[final.condition == c]
         mean, half = mean_with_ci(f.final.to_numpy())
@@ -785,7 +786,7 @@ def report(condition_dirs, out, at: int | None = None) -> Path:
         if c == conditions[0]:
             p = shapiro = "—"
         else:
-            t = paired_by_seed(final, conditions[0], c)
+            t = fitness_pairs[c]
             p = f"{t['wilcoxon_p']:.3g} {stars(t['wilcoxon_p'])}"
             shapiro = f"{t['shapiro_p']:.3g}"
         g = summary[summary.condition == c].genealogy_distance
@@ -801,7 +802,7 @@ def report(condition_dirs, out, at: int | None = None) -> Path:
                   f"rolling ({conditions[0]} → condition) | McNemar p |",
                   "|---|---|---|---|---|---|---|---|"]
         for c in conditions[1:]:
-            fit = paired_by_seed(final, conditions[0], c)
+            fit = fitness_pairs[c]
             gen = paired_by_seed(summary, conditions[0], c, column="genealogy_distance")
             roll = paired_rolling(final, conditions[0], c)
             lines.append(f"| {c} | {fit['n']} | {fit['higher']}/{fit['n']} | {_p(fit['wilcoxon_p'])} | "
