@@ -306,7 +306,8 @@ def _runs_and_mean(ax, x, table, label, colour, confidence, min_runs: int = MIN_
     """
     for run in table.columns:
         rx, ry = (x, table[run].to_numpy()) if x_of_run is None else x_of_run[run]
-        ax.plot(rx, ry, color=colour, lw=0.6, alpha=0.35, zorder=1)
+        # rasterized: many runs' lines would make the SVG megabytes; the mean and band stay vector
+        ax.plot(rx, ry, color=colour, lw=0.6, alpha=0.35, zorder=1, rasterized=True)
     values = table.to_numpy()
     ax.plot(x, values.mean(axis=1), color=colour, lw=2.2, label=label, zorder=3)
     if values.shape[1] < min_runs:
@@ -355,19 +356,32 @@ def figure_fitness_curves(frame, ax=None, confidence=0.99, min_runs: int = MIN_R
     return fig
 
 
+def _runs_of(curves: pd.DataFrame, condition) -> pd.DataFrame:
+    """One condition's :func:`final_fitness_curve`, a column per seed."""
+    return curves[curves.condition == condition].pivot(index="generation", columns="seed", values="final")
+
+
+def mean_final_fitness_curve(curves: pd.DataFrame) -> pd.DataFrame:
+    """Fig. 3B's bold curves: per generation (rows) the mean over each condition's runs (columns)
+    of :func:`final_fitness_curve`, at the generations all its runs have reached."""
+    return pd.DataFrame({c: _runs_of(curves, c).dropna().mean(axis=1) for c in _conditions(curves)})
+
+
 def figure_final_fitness_curves(frame, ax=None, confidence=0.99, min_runs: int = MIN_RUNS_FOR_BAND,
-                                window: int = FINAL_WINDOW, best: int = FINAL_BEST):
+                                window: int = FINAL_WINDOW, best: int = FINAL_BEST, curves=None):
     """The paper's Fig. 3B: the final fitness as a moving window (:func:`final_fitness_curve`,
     the mean of the ten best of the last 50 generations) per condition; every run as a thin
-    line, the mean over runs in bold and, with at least ``min_runs`` runs, its bootstrapped CI."""
+    line, the mean over runs in bold and, with at least ``min_runs`` runs, its bootstrapped CI.
+    ``curves``: :func:`final_fitness_curve` of ``frame``, if already computed."""
     plt = _plt()
     fig = None
     if ax is None:
         fig, ax = plt.subplots(figsize=(7, 4.2))
-    curves = final_fitness_curve(frame, window, best)
+    if curves is None:
+        curves = final_fitness_curve(frame, window, best)
     banded = []
     for i, condition in enumerate(_conditions(frame)):
-        wide = curves[curves.condition == condition].pivot(index="generation", columns="seed", values="final")
+        wide = _runs_of(curves, condition)
         whole = {seed: (wide[seed].dropna().index, wide[seed].dropna().to_numpy()) for seed in wide.columns}
         table = wide.dropna()
         banded.append(_runs_and_mean(ax, table.index, table, f"{condition} ({table.shape[1]} runs)",
@@ -389,7 +403,8 @@ def figure_runs(frame, seed=None):
     for ax, condition in zip(axes[0], conditions):
         run = frame[(frame.condition == condition) & (frame.seed == seed)]
         shown = run[run.fitness >= 0]
-        ax.scatter(shown.generation, shown.fitness, s=2, alpha=0.4, c=np.where(shown.rolled, "C3", "C0"))
+        ax.scatter(shown.generation, shown.fitness, s=2, alpha=0.4, c=np.where(shown.rolled, "C3", "C0"),
+                   rasterized=True)  # tens of thousands of points: vector would be megabytes
         ax.set_title(f"{condition}, seed {seed}")
         ax.set_xlabel("generation")
     axes[0, 0].set_ylabel("fitness (m); red: rolled; negative not shown")
@@ -748,9 +763,10 @@ def report(condition_dirs, out, at: int | None = None) -> Path:
                               else col).reset_index(drop=True)
     summary = genealogy_summary(frame)
     corr = genealogy_fitness_correlation(summary).set_index("condition")
+    curves = final_fitness_curve(frame)
     figures = {
         "fig3a_runs": figure_runs(frame),
-        "fig3b_fitness": figure_final_fitness_curves(frame),
+        "fig3b_fitness": figure_final_fitness_curves(frame, curves=curves),
         "fig3c_final_fitness": figure_final_boxplots(final),
         "fig4_rolling": figure_rolling_split(final),
         "fig5a_genealogy_pca": figure_genealogy_pca(frame),
@@ -771,12 +787,12 @@ def report(condition_dirs, out, at: int | None = None) -> Path:
              f"`{conditions[0]}` on common seeds (Shapiro-Wilk p of the differences alongside); "
              f"significance at {ALPHA}. Rolling: the run's champion (the best individual of its last "
              f"{FINAL_WINDOW} generations) rolled; genealogy distance: the champion's, from the initial "
-             f"population; r: Pearson correlation of the champion's genealogy distance and its fitness "
-             f"over the runs (Fig. 5D)."
+             f"population, mean ± 99 % CI over runs (the paper's Fig. 5A); r (p): Pearson correlation "
+             f"of the champion's genealogy distance and its fitness over the runs (Fig. 5D)."
              + (f" Evo-devo conditions ({', '.join(reevaluated)}): their last {FINAL_WINDOW} generations "
                 f"re-evaluated on the adult robot." if reevaluated else "") + as_of, "",
              "| condition | runs | generations | final fitness (mean ± 99 % CI) | median | p vs first | "
-             "Shapiro p | rolling | genealogy distance | r (genealogy, fitness) |",
+             "Shapiro p | rolling | genealogy distance (mean ± 99 % CI) | r (genealogy, fitness) (p) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     fitness_pairs = {c: paired_by_seed(final, conditions[0], c) for c in conditions[1:]}
     for c in conditions:
@@ -789,10 +805,10 @@ def report(condition_dirs, out, at: int | None = None) -> Path:
             t = fitness_pairs[c]
             p = f"{t['wilcoxon_p']:.3g} {stars(t['wilcoxon_p'])}"
             shapiro = f"{t['shapiro_p']:.3g}"
-        g = summary[summary.condition == c].genealogy_distance
+        g_mean, g_half = mean_with_ci(summary[summary.condition == c].genealogy_distance.to_numpy())
         lines.append(f"| {c} | {len(f)} | {gens} | {mean:.2f} ± {half:.2f} | {f.final.median():.2f} | {p} | "
-                     f"{shapiro} | {int(f.rolled.sum())}/{len(f)} | {g.mean():.2f} | "
-                     f"{corr.loc[c, 'pearson_r']:.2f} |")
+                     f"{shapiro} | {int(f.rolled.sum())}/{len(f)} | {g_mean:.2f} ± {g_half:.2f} | "
+                     f"{corr.loc[c, 'pearson_r']:.2f} ({_p(corr.loc[c, 'p'])}) |")
     if len(conditions) > 1:
         lines += ["", f"## Paired against `{conditions[0]}`, seed by seed", "",
                   "Pairs: the common seeds on which the condition's value is higher. Wilcoxon signed-rank "
@@ -808,10 +824,13 @@ def report(condition_dirs, out, at: int | None = None) -> Path:
             lines.append(f"| {c} | {fit['n']} | {fit['higher']}/{fit['n']} | {_p(fit['wilcoxon_p'])} | "
                          f"{gen['higher']}/{gen['n']} | {_p(gen['wilcoxon_p'])} | "
                          f"{roll['reference']} → {roll['other']} of {roll['n']} | {roll['mcnemar_p']:.3g} |")
-    lines += ["", "## Figures", ""]
+    lines += ["", "Tables: `final_fitness.csv` (each run's final fitness and whether its champion rolled), "
+              "`final_fitness_curve.csv` (Fig. 3B's bold curves: per generation, the mean over each "
+              "condition's runs of the final fitness as a moving window).", "", "## Figures", ""]
     for name in figures:
         lines.append(f"![{name}]({name}.png)")
         lines.append("")
     (out / "report.md").write_text("\n".join(lines))
     final.to_csv(out / "final_fitness.csv", index=False)
+    mean_final_fitness_curve(curves).to_csv(out / "final_fitness_curve.csv", index_label="generation")
     return out / "report.md"

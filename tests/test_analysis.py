@@ -227,7 +227,16 @@ def test_report_on_a_tiny_real_run(tmp_path):
             assert (tmp_path / "report" / f"{name}.{ext}").stat().st_size > 5_000
         assert f"({name}.png)" in report
     assert "| adult | 3 | 3 |" in report and "| mass0.125 | 3 | 3 |" in report
+    main_row = next(line for line in report.splitlines() if line.startswith("| mass0.125 |")).split(" | ")
+    assert " ± " in main_row[8]                                      # genealogy distance with its CI
+    r, p = main_row[9].strip(" |").rstrip(")").split(" (")          # "r (p)", or nan (—) if constant
+    assert r == "nan" or (-1 <= float(r) <= 1 and 0 <= float(p) <= 1)
     assert "## Paired against `adult`, seed by seed" in report
+    # Fig. 3B's mean curves as a table: at the last generation, the mean of the runs' final fitness
+    curve = pd.read_csv(tmp_path / "report" / "final_fitness_curve.csv", index_col="generation")
+    final = pd.read_csv(tmp_path / "report" / "final_fitness.csv").groupby("condition").final.mean()
+    assert list(curve.columns) == ["adult", "mass0.125"] and len(curve) == 3
+    np.testing.assert_allclose(curve.iloc[-1][final.index], final, rtol=1e-12)
     paired = report.split("seed by seed")[1]
     row = next(line for line in paired.splitlines() if line.startswith("| mass0.125 |")).split(" | ")
     assert row[1] == "3" and row[2].endswith("/3") and row[4].endswith("/3") and row[6].endswith("of 3")
