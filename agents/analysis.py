@@ -730,15 +730,22 @@ def voxel_report(condition_dirs, out, development_end=None, reference=None) -> P
 
 # --- the report ------------------------------------------------------------------------
 
-def report(condition_dirs, out, at: int | None = None) -> Path:
+def report(condition_dirs, out, at: int | None = None, pairs=()) -> Path:
     """Every figure (PNG and SVG) and ``report.md``, a table of final fitness per condition.
 
     :param at: report the runs as of this generation (e.g. the end of development, or a
         study still running): generations after it are left out, and so are the runs that
         have not reached it yet (the report lists them).
+    :param pairs: ``(condition, reference)`` pairs to test seed by seed besides each
+        condition against the first (e.g. a condition on two solvers).
     """
     out = Path(out)
     frame = load_records(*condition_dirs)
+    known = list(dict.fromkeys(frame.condition))
+    pairs = [tuple(pair) for pair in pairs]
+    for pair in pairs:
+        if len(pair) != 2 or pair[0] == pair[1] or not set(pair) <= set(known):
+            raise ValueError(f"a pair is two different conditions among {known}, got {pair!r}")
     behind = []
     if at is not None:
         if isinstance(at, bool) or not isinstance(at, (int, np.integer)) or at < 1:
@@ -809,20 +816,22 @@ def report(condition_dirs, out, at: int | None = None) -> Path:
         lines.append(f"| {c} | {len(f)} | {gens} | {mean:.2f} ± {half:.2f} | {f.final.median():.2f} | {p} | "
                      f"{shapiro} | {int(f.rolled.sum())}/{len(f)} | {g_mean:.2f} ± {g_half:.2f} | "
                      f"{corr.loc[c, 'pearson_r']:.2f} ({_p(corr.loc[c, 'p'])}) |")
-    if len(conditions) > 1:
-        lines += ["", f"## Paired against `{conditions[0]}`, seed by seed", "",
-                  "Pairs: the common seeds on which the condition's value is higher. Wilcoxon signed-rank "
-                  "p for final fitness and genealogy distance; exact McNemar p for rolling (a two-sided "
-                  "binomial test on the pairs where one champion rolls and the other does not).", "",
-                  "| condition | seeds | final fitness higher | p | genealogy distance higher | p | "
-                  f"rolling ({conditions[0]} → condition) | McNemar p |",
-                  "|---|---|---|---|---|---|---|---|"]
-        for c in conditions[1:]:
-            fit = fitness_pairs[c]
-            gen = paired_by_seed(summary, conditions[0], c, column="genealogy_distance")
-            roll = paired_rolling(final, conditions[0], c)
-            lines.append(f"| {c} | {fit['n']} | {fit['higher']}/{fit['n']} | {_p(fit['wilcoxon_p'])} | "
-                         f"{gen['higher']}/{gen['n']} | {_p(gen['wilcoxon_p'])} | "
+    tested = list(dict.fromkeys([(c, conditions[0]) for c in conditions[1:]] + pairs))
+    if tested:
+        lines += ["", "## Paired, seed by seed", "",
+                  "Pairs: the common seeds on which the condition's value is higher than its reference's. "
+                  "Wilcoxon signed-rank p for final fitness and genealogy distance; exact McNemar p for "
+                  "rolling (a two-sided binomial test on the pairs where one champion rolls and the other "
+                  "does not).", "",
+                  "| condition | against | seeds | final fitness higher | p | genealogy distance higher | p | "
+                  "rolling (reference → condition) | McNemar p |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for c, reference in tested:
+            fit = paired_by_seed(final, reference, c)
+            gen = paired_by_seed(summary, reference, c, column="genealogy_distance")
+            roll = paired_rolling(final, reference, c)
+            lines.append(f"| {c} | {reference} | {fit['n']} | {fit['higher']}/{fit['n']} | "
+                         f"{_p(fit['wilcoxon_p'])} | {gen['higher']}/{gen['n']} | {_p(gen['wilcoxon_p'])} | "
                          f"{roll['reference']} → {roll['other']} of {roll['n']} | {roll['mcnemar_p']:.3g} |")
     lines += ["", "Tables: `final_fitness.csv` (each run's final fitness and whether its champion rolled), "
               "`final_fitness_curve.csv` (Fig. 3B's bold curves: per generation, the mean over each "

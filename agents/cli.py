@@ -45,6 +45,13 @@ def _positive_int(text):
     return value
 
 
+def _pair(text):
+    condition, sep, reference = text.partition(":")
+    if not sep or not condition or not reference or ":" in reference:
+        raise argparse.ArgumentTypeError(f"expected CONDITION:REFERENCE, got {text!r}")
+    return condition, reference
+
+
 def cmd_evolve(args) -> int:
     if args.config:
         tasks, dirs, out = experiment.experiment_tasks(experiment.load_experiment(args.config), args.out)
@@ -79,7 +86,7 @@ def cmd_plot(args) -> int:
 
 
 def cmd_report(args) -> int:
-    print(f"report: {experiment.report(args.dirs, args.out, at=args.at)}")
+    print(f"report: {experiment.report(args.dirs, args.out, at=args.at, pairs=args.pair)}")
     return 0
 
 
@@ -196,6 +203,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--at", type=_positive_int, default=None, metavar="GENERATION",
                      help="as of this generation (the end of development, or a study still running): later "
                           "generations and the runs not there yet are left out")
+    rep.add_argument("--pair", type=_pair, action="append", default=[], metavar="CONDITION:REFERENCE",
+                     help="also test CONDITION against REFERENCE seed by seed, besides every condition "
+                          "against the first (repeatable), e.g. mass0.125:paper-mass0.125")
     rep.set_defaults(func=cmd_report)
 
     replay = sub.add_parser("replay", help="film the best member of a run's generation")

@@ -205,9 +205,10 @@ def _run_configs(dirs) -> list[dict]:
             for d in dirs for run in _run_folders(d)[:1] if (run / records.CONFIG).exists()]
 
 
-def report(paths, out, at: int | None = None) -> Path:
+def report(paths, out, at: int | None = None, pairs=()) -> Path:
     """The report of condition or experiment folders (the first condition is the reference):
-    the paper's, or Kriegman et al.'s for voxel runs; ``at``: as of that generation (starfish)."""
+    the paper's, or Kriegman et al.'s for voxel runs; ``at``: as of that generation and
+    ``pairs``: more ``(condition, reference)`` pairs to test (starfish)."""
     from agents import analysis
 
     dirs = [d for p in paths for d in condition_dirs(p)]
@@ -216,11 +217,11 @@ def report(paths, out, at: int | None = None) -> Path:
     configs = _run_configs(dirs)
     if any(robot_of(c["env_id"]).report == "voxel" for c in configs):
         # Kriegman et al.'s conventions: medians, bootstrapped CIs, shuffling/rolling split
-        if at is not None:
-            raise ValueError("--at applies to starfish reports")
+        if at is not None or pairs:
+            raise ValueError("--at and --pair apply to starfish reports")
         development = max(parse_schedule(c["schedule"]).length for c in configs)
         return analysis.voxel_report(dirs, out, development_end=development or None)
-    return analysis.report(dirs, out, at=at)
+    return analysis.report(dirs, out, at=at, pairs=pairs)
 
 
 def replay(run_dir, video, generation=None, seed: int = 0) -> dict:

@@ -231,7 +231,7 @@ def test_report_on_a_tiny_real_run(tmp_path):
     assert " ± " in main_row[8]                                      # genealogy distance with its CI
     r, p = main_row[9].strip(" |").rstrip(")").split(" (")          # "r (p)", or nan (—) if constant
     assert r == "nan" or (-1 <= float(r) <= 1 and 0 <= float(p) <= 1)
-    assert "## Paired against `adult`, seed by seed" in report
+    assert "## Paired, seed by seed" in report
     # Fig. 3B's mean curves as a table: at the last generation, the mean of the runs' final fitness
     curve = pd.read_csv(tmp_path / "report" / "final_fitness_curve.csv", index_col="generation")
     final = pd.read_csv(tmp_path / "report" / "final_fitness.csv").groupby("condition").final.mean()
@@ -239,9 +239,20 @@ def test_report_on_a_tiny_real_run(tmp_path):
     np.testing.assert_allclose(curve.iloc[-1][final.index], final, rtol=1e-12)
     paired = report.split("seed by seed")[1]
     row = next(line for line in paired.splitlines() if line.startswith("| mass0.125 |")).split(" | ")
-    assert row[1] == "3" and row[2].endswith("/3") and row[4].endswith("/3") and row[6].endswith("of 3")
-    assert 0 < float(row[7].strip(" |")) <= 1                        # the McNemar p
+    assert row[1] == "adult" and row[2] == "3" and row[3].endswith("/3") and row[5].endswith("/3")
+    assert row[7].endswith("of 3") and 0 < float(row[8].strip(" |")) <= 1         # the McNemar p
     assert cli_main(["report", str(tmp_path / "nothing"), "--out", str(tmp_path / "r2")]) == 2
+    # more pairs, e.g. one condition on two solvers: the reverse pair is its mirror image
+    assert cli_main(["report", str(tmp_path / "adult"), str(tmp_path / "mass0.125"), "--pair", "adult:mass0.125",
+                     "--out", str(tmp_path / "pairs")]) == 0
+    rows = [line.split(" | ") for line in (tmp_path / "pairs" / "report.md").read_text().split("seed by seed")[1]
+            .splitlines() if line.startswith(("| mass0.125 | adult", "| adult | mass0.125"))]
+    assert len(rows) == 2 and rows[0][4] == rows[1][4] and rows[0][6] == rows[1][6]          # same p
+    assert int(rows[0][3].split("/")[0]) + int(rows[1][3].split("/")[0]) <= 3
+    for bad in ("adult:stiffness4", "adult:adult"):
+        assert cli_main(["report", str(tmp_path / "adult"), "--pair", bad, "--out", str(tmp_path / "bad")]) == 2
+    with pytest.raises(SystemExit):
+        cli_main(["report", str(tmp_path / "adult"), "--pair", "adult", "--out", str(tmp_path / "bad")])
     # as of generation 2 (the end of development): a run that has not got there is left out, and said so
     short = ["--generations", "1", "--seeds", "4", "--population", "1+2", "--episode-time", "12", "--quiet"]
     assert cli_main(["evolve", "--schedule", "adult", "--out", str(tmp_path / "adult")] + short) == 0
