@@ -503,3 +503,21 @@ def test_the_figure_3_file_runs_the_same_runs_as_the_study(tmp_path):
     same = {str(d): c for c, d in study if d.parent.name in ("adult", "muscle0.5")}
     assert len(figure3) == len(same) == 40
     assert all(same[str(d)] == c for c, d in figure3)
+
+
+def test_the_headline_file_extends_the_figure_3_runs_to_40_seeds(tmp_path):
+    """examples/science_headline.toml (issue 28): seeds 21-40 of the Figure 3B/C conditions, in the
+    same folders and with the same configuration as seeds 1-20 apart from the seed."""
+    import dataclasses
+
+    from agents.experiment import experiment_tasks, load_experiment
+
+    examples = Path(__file__).parents[1] / "examples"
+    figure3, _, _ = experiment_tasks(load_experiment(examples / "science_figure3.toml"), tmp_path)
+    headline, dirs, _ = experiment_tasks(load_experiment(examples / "science_headline.toml"), tmp_path)
+    assert [d.name for d in dirs] == ["adult", "muscle0.5"]
+    assert sorted({c.seed for c, _ in headline}) == list(range(21, 41)) and len(headline) == 40
+    first = {d.parent.name: c for c, d in figure3}
+    for config, run_dir in headline:
+        assert run_dir.parent.name in first and run_dir.name == f"seed_{config.seed:04d}"
+        assert dataclasses.replace(config, seed=1) == dataclasses.replace(first[run_dir.parent.name], seed=1)
