@@ -394,7 +394,7 @@ def run_state(run_dir) -> dict:
 
 def _config_document(config: RunConfig) -> dict:
     # the solver spelled out: a preset's settings may change between versions (as "converged" did)
-    return {"run": config.to_dict(), "solver_settings": robot_of(config.env_id).solver(config.solver).settings,
+    return {"run": config.to_dict(), "solver_settings": robot_of(config.env_id).resolve_solver(config.solver).settings,
             "devoevo_gym_version": devoevo_gym.__version__}
 
 
@@ -414,7 +414,7 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
                     f"the paper's path (mass and gravity s^3, stiffness s^2): start a new folder, or give "
                     f"linear-{stored['run']['schedule']} for the old path")
             stored["run"] = {"solver": "paper", **stored["run"]}
-        settings, recorded = robot_of(config.env_id).solver(config.solver).settings, stored.get("solver_settings")
+        settings, recorded = robot_of(config.env_id).resolve_solver(config.solver).settings, stored.get("solver_settings")
         if recorded is None and stored["run"]["solver"] == "paper":
             recorded = Solver.parse("paper").settings     # not recorded before 0.2; "paper" has not changed
         if stored["run"]["solver"] == config.solver and recorded != settings:

@@ -33,14 +33,29 @@ def test_make_vec_uses_the_batched_entry_point():
 
 
 def test_every_env_is_in_the_registry_with_its_robot():
-    from devoevo_gym.registry import ENVS, GENERIC, STARFISH, VOXEL, robot_of
+    from devoevo_gym.envs.base import ClosedLoopEnv, ClosedLoopVectorEnv, GaitEnv, GaitVectorEnv
+    from devoevo_gym.registry import ENVS, robot_of
     from devoevo_gym.robots import voxel
+    from devoevo_gym.robots.base import GenericRobot
+    from devoevo_gym.robots.starfish import StarfishRobot
+    from devoevo_gym.robots.voxel import VoxelRobot
 
     assert {i for i in gym.registry if i.startswith("DevoEvo/")} == set(ENVS)
-    assert robot_of(GAIT) is robot_of(CLOSED) is STARFISH and STARFISH.gene_groups() is None
-    assert robot_of("DevoEvo/VoxelGait-v0") is VOXEL and VOXEL.distance_unit == "body lengths"
-    assert VOXEL.gene_groups() == voxel.rate_groups() and VOXEL.gene_groups("evo-devo") == voxel.rate_groups("evo-devo")
-    assert robot_of("my_envs:MyVoxelGait-v0") is GENERIC             # not guessed from the spelling
+    assert robot_of(GAIT) is robot_of(CLOSED) is StarfishRobot and StarfishRobot.gene_groups() is None
+    assert robot_of("DevoEvo/VoxelGait-v0") is VoxelRobot and VoxelRobot.distance_unit == "body lengths"
+    assert VoxelRobot.gene_groups() == voxel.rate_groups()
+    assert VoxelRobot.gene_groups("evo-devo") == voxel.rate_groups("evo-devo")
+    assert robot_of("my_envs:MyVoxelGait-v0") is GenericRobot             # not guessed from the spelling
+    assert GenericRobot.distance_unit == "m" and GenericRobot.motor_noise and GenericRobot.gene_groups() is None
+    # each id is one of the four env classes, holding its registered robot
+    kinds = {"DevoEvo/StarfishGait-v0": (GaitEnv, GaitVectorEnv), "DevoEvo/Starfish-v0": (ClosedLoopEnv,
+             ClosedLoopVectorEnv), "DevoEvo/VoxelGait-v0": (GaitEnv, GaitVectorEnv),
+             "DevoEvo/Voxel-v0": (ClosedLoopEnv, ClosedLoopVectorEnv)}
+    for env_id, (single, vector) in kinds.items():
+        env, vec = gym.make(env_id).unwrapped, gym.make_vec(env_id, num_envs=2)
+        assert isinstance(env, single) and isinstance(vec, vector)
+        assert type(env.robot) is type(vec.robot) is robot_of(env_id)
+
 
 def single_fitness(genotype, seed, morphology=None):
     env = gym.make(GAIT)

@@ -1,24 +1,19 @@
-"""What every robot's environments share: morphology and seeding bookkeeping,
-input checks, divergence, the human viewer, and the episode logic of both
-kinds of env, written once for a batch of lanes (a single env is the one-lane case).
+"""The four environment classes, written once for every robot: open-loop gaits
+(one ``step`` = one whole episode per lane; for evolution strategies) and
+closed-loop control (one ``step`` = ``frame_skip`` physics steps under held
+commands; for RL), each single and vector.
 
-Gait envs (one ``step`` = one whole open-loop episode per lane) subclass
-:class:`GaitEnv` and :class:`GaitVectorEnv` and provide ``_run_episodes``
-(and, for the single env's frames, ``_draw`` and ``_rest_world``).
-
-Closed-loop envs (one ``step`` = ``frame_skip`` physics steps under held
-commands) subclass :class:`ClosedLoopEnv` and :class:`ClosedLoopVectorEnv`
-and provide the robot's timing (``dt``, ``settle_steps``, ``episode_steps``,
-``distance_unit``) and four hooks: ``_settled_world``, ``_apply_commands``,
-``_observe`` and ``_draw``.  Their ``info`` (``distance``, ``revolutions``,
-``diverged``) comes from one function, :meth:`_ClosedLoopRobot._info`, for
-single and vector envs alike.
+Each takes a :class:`~devoevo_gym.robots.base.Robot` in its ``__init__``: the
+robot owns its timing, spaces, solver and simulation, the env owns episodes,
+seeding, morphology bookkeeping, input checks and rendering.  The registered
+ids (:mod:`devoevo_gym.envs.starfish`, :mod:`devoevo_gym.envs.voxel`) are thin
+subclasses that build their robot from their kwargs.  The closed-loop episode
+logic is written once for a batch of lanes; the single env is its one-lane case.
 """
 
 from __future__ import annotations
 
 import math
-from abc import ABC, abstractmethod
 
 import gymnasium as gym
 import numpy as np
@@ -28,19 +23,10 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from devoevo_gym.morphology import Morphology
-from devoevo_gym.physics import Solver, World
+from devoevo_gym.physics import World
+from devoevo_gym.robots.base import DIVERGED_REWARD, Robot, diverged_lanes, new_key
 
-DIVERGED_REWARD = 0.0               # reward of an episode whose simulation blew up
-MAX_COORDINATE = 1e6                # |position| beyond this (m) counts as diverged
 MORPHOLOGY_SPACE = spaces.Box(0.0, np.inf, (4,), np.float32)
-
-
-def diverged_lanes(world: World) -> np.ndarray:
-    """(n_bodies,) True where the simulation is no longer finite or bounded."""
-    n = world.n_bodies
-    with np.errstate(invalid="ignore"):
-        bounded = (np.abs(world.pos[..., :n]) < MAX_COORDINATE).all(axis=(0, 1))
-    return ~(world.finite() & bounded)
 
 
 def check_action_array(action, shape, what):
@@ -57,9 +43,10 @@ def check_action_array(action, shape, what):
     return a
 
 
-def new_key(rng: np.random.Generator) -> np.uint64:
-    """A motor-noise stream key drawn from an env's RNG."""
-    return rng.integers(np.iinfo(np.uint64).max, dtype=np.uint64, endpoint=True)
+def check_frame_skip(frame_skip) -> int:
+    if isinstance(frame_skip, bool) or not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
+        raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
+    return int(frame_skip)
 
 
 class HumanViewer:
@@ -89,21 +76,26 @@ class HumanViewer:
             self.figure = None
 
 
-class RobotEnv(gym.Env):
-    """Morphology bookkeeping and the human viewer, shared by the single envs."""
+class _SingleRobotEnv(gym.Env):
+    """Morphology bookkeeping and the human viewer of the single envs."""
 
-    #: the robot's reading of a solver spec ("converged" may mean its own setting)
-    resolve_solver = staticmethod(Solver.parse)
-
-    def _init_common(self, morphology, motor_noise, render_mode, solver=None):
-        self.solver = self.resolve_solver(solver)
+    def __init__(self, robot: Robot, morphology=None, render_mode=None):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; use one of {self.metadata['render_modes']}")
+        self.robot = robot
         self.render_mode = render_mode
-        self.motor_noise = bool(motor_noise)
         self._pending = Morphology.coerce(morphology) if morphology is not None else Morphology()
         self.morphology = self._pending
         self._viewer = HumanViewer(self.metadata["render_fps"]) if render_mode == "human" else None
+
+    @property
+    def solver(self):
+        """The physics solver the robot simulates with."""
+        return self.robot.solver
+
+    @property
+    def motor_noise(self) -> bool:
+        return self.robot.motor_noise
 
     def set_morphology(self, morphology) -> None:
         """Use ``morphology`` from the next reset on."""
@@ -118,21 +110,21 @@ class RobotEnv(gym.Env):
             self._viewer.close()
 
 
-class RobotVectorEnv(VectorEnv):
-    """Seeding and morphology bookkeeping shared by the vector envs."""
+class _RobotVectorEnv(VectorEnv):
+    """Seeding and morphology bookkeeping of the vector envs."""
 
-    resolve_solver = staticmethod(Solver.parse)     # as RobotEnv's
-
-    def __init__(self, num_envs: int, morphology=None, motor_noise: bool = True, solver=None):
+    def __init__(self, robot: Robot, num_envs: int, morphology=None):
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-        self.solver = self.resolve_solver(solver)
+        self.robot = robot
         self.num_envs = int(num_envs)
-        self.motor_noise = bool(motor_noise)
         adult = Morphology.coerce(morphology) if morphology is not None else Morphology()
         self._pending = [adult] * self.num_envs
         self.morphologies = list(self._pending)
         self._rngs = [seeding.np_random()[0] for _ in range(self.num_envs)]
+
+    solver = _SingleRobotEnv.solver
+    motor_noise = _SingleRobotEnv.motor_noise
 
     def set_morphology(self, morphology, indices=None) -> None:
         """Use ``morphology`` for the sub-envs ``indices`` (default all) from their next reset.
@@ -172,49 +164,24 @@ class RobotVectorEnv(VectorEnv):
 # Gaits: one step = one whole open-loop episode per lane
 # ---------------------------------------------------------------------------
 
-GAIT_INFO = ("distance", "revolutions", "rolled", "finite", "diverged")
+class GaitEnv(_SingleRobotEnv):
+    """One gait episode per ``step``: ``reset`` draws the episode's motor-noise key,
+    ``step(genotype)`` runs the whole episode and ends it.
 
+    :param robot: the robot and its configuration (solver, motor noise, episode options).
+    :param morphology: the first episode's morphology (default adult).
+    :param render_mode: None, ``"rgb_array"`` or ``"human"``.
+    """
 
-def gait_info(result: dict) -> dict:
-    """The ``info`` arrays of gait episodes from their result arrays (``_run_episodes``)."""
-    info = {k: result[k] for k in GAIT_INFO[:-1]}
-    info["diverged"] = ~result["finite"]
-    return info
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
 
-
-class _GaitRobot(ABC):
-    """The hook a robot gives its gait envs."""
-
-    @abstractmethod
-    def _run_episodes(self, morphologies, genotypes: np.ndarray, keys: np.ndarray, on_frame=None) -> dict:
-        """Simulate one whole gait episode per lane.
-
-        :param morphologies: one :class:`Morphology` per lane.
-        :param genotypes: (n, genes) float64, finite; the robot checks their range.
-        :param keys: (n,) uint64 motor-noise keys (a robot without motor noise ignores them).
-        :param on_frame: None, or called with the World at every rendered frame (one lane).
-        :returns: arrays (n,): ``fitness`` and those of :data:`GAIT_INFO` but ``diverged``.
-        """
-
-
-class GaitEnv(_GaitRobot, RobotEnv):
-    """One gait episode per ``step`` (the single gait envs): ``reset`` draws the
-    episode's motor-noise key, ``step(genotype)`` runs the whole episode and ends it."""
-
-    def _init_gait(self, morphology, motor_noise, render_mode, action_space, solver=None):
-        self._init_common(morphology, motor_noise, render_mode, solver)
+    def __init__(self, robot: Robot, morphology=None, render_mode=None):
+        self.metadata = dict(self.metadata, render_fps=robot.render_fps)
+        super().__init__(robot, morphology, render_mode)
         self.observation_space = MORPHOLOGY_SPACE
-        self.action_space = action_space
+        self.action_space = robot.genotype_space
         self._key = None
         self.episode_frames = []
-
-    @abstractmethod
-    def _draw(self, world: World) -> np.ndarray:
-        """An RGB frame of the World's only lane."""
-
-    @abstractmethod
-    def _rest_world(self) -> World:
-        """A World of the robot at its morphology, at rest (rendered before any episode)."""
 
     def reset(self, *, seed=None, options=None):
         self._start_episode(seed)
@@ -231,46 +198,49 @@ class GaitEnv(_GaitRobot, RobotEnv):
             self.episode_frames = []
 
             def on_frame(world):
-                frame = self._draw(world)
+                frame = self.robot.draw(world)
                 self.episode_frames.append(frame)
                 if self._viewer is not None:
                     self._viewer.show(frame)
 
-        result = self._run_episodes([self.morphology], genotype[None], np.array([self._key]), on_frame)
+        result = self.robot.run_gaits([self.morphology], genotype[None], np.array([self._key]), on_frame)
         self._key = None    # one step per episode
-        info = {k: v[0].item() for k, v in gait_info(result).items()}
-        return self.morphology.as_array(), float(result["fitness"][0]), True, False, info
+        info = {k: v[0].item() for k, v in result.info().items()}
+        return self.morphology.as_array(), float(result.fitness[0]), True, False, info
 
     def render(self):
         """The episode's last frame; before any, the robot at rest."""
         if self.render_mode == "rgb_array":
             if self.episode_frames:
                 return self.episode_frames[-1]
-            return self._draw(self._rest_world())
+            return self.robot.draw(self.robot.rest_world(self.morphology))
         return None
 
 
-class GaitVectorEnv(_GaitRobot, RobotVectorEnv):
+class GaitVectorEnv(_RobotVectorEnv):
     """N gait episodes per ``step``, simulated in one batched kernel call.
 
     Every step is a whole episode, so every sub-env terminates at every step
     and is reset in the same step (``AutoresetMode.SAME_STEP``): call
     ``reset(seed=...)`` once, then ``step(genotypes)`` once per generation.
-    ``infos`` holds the arrays of :data:`GAIT_INFO` (with Gymnasium's ``_key``
+    ``infos`` holds the robot's gait ``info`` arrays (with Gymnasium's ``_key``
     masks) and ``final_obs``, the morphology each genotype was evaluated on.
     Sub-env i of ``reset(seed=s)`` reproduces a single env reset with seed s+i.
     """
 
-    def _init_gait(self, num_envs, morphology, motor_noise, render_mode, action_space, solver=None):
+    metadata = {"render_modes": [], "render_fps": 20, "autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, robot: Robot, num_envs: int = 1, morphology=None, render_mode=None):
         if render_mode is not None:
             raise ValueError(f"{type(self).__name__} does not render; use the single env or "
                              "devoevo_gym.rendering.record_gait for videos")
-        RobotVectorEnv.__init__(self, num_envs, morphology, motor_noise, solver)
+        super().__init__(robot, num_envs, morphology)
+        self.metadata = dict(self.metadata, render_fps=robot.render_fps)
         self.render_mode = None
         self.single_observation_space = MORPHOLOGY_SPACE
-        self.single_action_space = action_space
+        self.single_action_space = robot.genotype_space
         self.observation_space = batch_space(MORPHOLOGY_SPACE, self.num_envs)
-        self.action_space = batch_space(action_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._keys = None
 
     def reset(self, *, seed=None, options=None):
@@ -286,14 +256,14 @@ class GaitVectorEnv(_GaitRobot, RobotVectorEnv):
         if self._keys is None:
             raise RuntimeError("call reset() before step()")
         genotypes = check_action_array(actions, self.action_space.shape, type(self).__name__)
-        result = self._run_episodes(self.morphologies, genotypes, self._keys)
+        result = self.robot.run_gaits(self.morphologies, genotypes, self._keys)
         n = self.num_envs
-        infos = gait_info(result)
+        infos = result.info()
         infos["final_obs"] = self._observations()
         for k in list(infos):
             infos["_" + k] = np.ones(n, dtype=bool)
         self._start_episodes()
-        return (self._observations(), result["fitness"].astype(np.float64),
+        return (self._observations(), result.fitness.astype(np.float64),
                 np.ones(n, dtype=bool), np.zeros(n, dtype=bool), infos)
 
 
@@ -320,42 +290,22 @@ class ClosedLoopState:
             getattr(self, name)[lanes] = getattr(fresh, name)
 
 
-class _ClosedLoopRobot(ABC):
-    """The hooks and timing a robot gives its closed-loop envs (documented in the module),
-    and the episode logic of every lane, shared by the single and the vector env."""
+class _ClosedLoopLanes:
+    """The closed-loop episode logic of every lane, shared by the single and the vector env."""
 
-    dt: float
-    settle_steps: int
-    episode_steps: int          # physics steps from the drop to the end of the episode
-    distance_unit: float = 1.0  # rewards and distances are in metres / this
+    robot: Robot
 
-    @abstractmethod
-    def _settled_world(self, morphologies, rngs) -> World:
-        """A World of the robots dropped and settled, one per morphology (rngs: the lanes' RNGs)."""
-
-    @abstractmethod
-    def _apply_commands(self, world: World, commands: np.ndarray) -> None:
-        """Hold the actions (n, action size) as the robots' motor channels."""
-
-    @abstractmethod
-    def _observe(self, world: World, state: ClosedLoopState) -> np.ndarray:
-        """(n_bodies, obs size) float32 observations."""
-
-    @abstractmethod
-    def _draw(self, world: World, lane: int) -> np.ndarray:
-        """An RGB frame of one lane."""
-
-    def _init_robot(self, frame_skip, action_space, obs_size):
-        if isinstance(frame_skip, bool) or not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
-            raise ValueError(f"frame_skip must be an integer >= 1, got {frame_skip!r}")
-        self.frame_skip = int(frame_skip)
-        self._obs_size = obs_size
+    def _init_lanes(self, frame_skip):
+        self.frame_skip = check_frame_skip(frame_skip)
         self.world = None
-        return spaces.Box(-np.inf, np.inf, (obs_size,), np.float32), action_space
+        return spaces.Box(-np.inf, np.inf, (self.robot.observation_size,), np.float32)
+
+    def _observe(self, world, state: ClosedLoopState) -> np.ndarray:
+        return self.robot.observe(world, state.elapsed, state.angular_velocity)
 
     def _start_world(self, morphologies, rngs):
-        self.world = self._settled_world(morphologies, rngs)
-        self.state = ClosedLoopState(self.world, self.settle_steps)
+        self.world = self.robot.settled_world(morphologies, rngs)
+        self.state = ClosedLoopState(self.world, self.robot.settle_steps)
         return self._observe(self.world, self.state)
 
     def _advance(self, commands: np.ndarray, resetting: np.ndarray):
@@ -368,13 +318,13 @@ class _ClosedLoopRobot(ABC):
         :returns: observations, rewards, terminated (diverged) and truncated, (n,) arrays;
             the rows of the ``resetting`` lanes are zeros and False.
         """
-        world, state = self.world, self.state
-        self._apply_commands(world, commands)
+        world, state, robot = self.world, self.state, self.robot
+        robot.apply_commands(world, commands)
         n = resetting.size
-        targets = np.where(resetting, 0, np.minimum(self.frame_skip, self.episode_steps - state.elapsed))
+        targets = np.where(resetting, 0, np.minimum(self.frame_skip, robot.episode_steps - state.elapsed))
         reward = np.zeros(n)
         diverged = np.zeros(n, dtype=bool)
-        obs = np.zeros((n, self._obs_size), dtype=np.float32)
+        obs = np.zeros((n, robot.observation_size), dtype=np.float32)
         done = 0
         for stop in np.unique(targets[targets > 0]):
             world.run(int(stop) - done)
@@ -383,39 +333,47 @@ class _ClosedLoopRobot(ABC):
             bad = diverged_lanes(world)[sel]
             x = world.centre()[0, sel]
             angle = world.track_angle[sel]
-            reward[sel] = np.where(bad, DIVERGED_REWARD, (x - state.x[sel]) / self.distance_unit)
+            reward[sel] = np.where(bad, DIVERGED_REWARD, (x - state.x[sel]) / robot.metres_per_unit)
             with np.errstate(invalid="ignore"):
-                state.angular_velocity[sel] = np.where(bad, 0.0, (angle - state.angle[sel]) / (stop * self.dt))
+                state.angular_velocity[sel] = np.where(bad, 0.0, (angle - state.angle[sel]) / (stop * robot.dt))
             state.x[sel], state.angle[sel] = x, angle
             state.elapsed[sel] += int(stop)
             diverged[sel] = bad
             obs[sel] = self._observe(world, state)[sel]
-        truncated = (state.elapsed >= self.episode_steps) & ~diverged & ~resetting
+        truncated = (state.elapsed >= robot.episode_steps) & ~diverged & ~resetting
         return obs, reward, diverged, truncated
 
     def _info(self, diverged: np.ndarray) -> dict:
-        """The ``info`` arrays of every lane: ``distance`` (metres / distance_unit) and
-        ``revolutions`` since the start of its episode (0 where it diverged), ``diverged``."""
+        """The ``info`` arrays of every lane (the robot's ``closed_loop_info_keys``): ``distance``
+        and ``revolutions`` since the start of its episode (0 where it diverged), ``diverged``."""
         state = self.state
         with np.errstate(invalid="ignore"):
-            distance = np.where(diverged, 0.0, (state.x - state.x0) / self.distance_unit)
+            distance = np.where(diverged, 0.0, (state.x - state.x0) / self.robot.metres_per_unit)
             revolutions = np.where(diverged, 0.0, (state.angle - state.angle0) / (2 * math.pi))
         return {"distance": distance, "revolutions": revolutions, "diverged": diverged.copy()}
 
 
-class ClosedLoopEnv(_ClosedLoopRobot, RobotEnv):
+class ClosedLoopEnv(_ClosedLoopLanes, _SingleRobotEnv):
     """One robot driven step by step: ``reset`` drops and settles it, each
     ``step`` holds the commands for ``frame_skip`` physics steps; the reward is
-    the centre's x progress during the step.  The one-lane case of
-    :class:`ClosedLoopVectorEnv`'s logic, bit for bit."""
+    the centre's x progress during the step (in the robot's distance unit).
+    The one-lane case of :class:`ClosedLoopVectorEnv`'s logic, bit for bit.
 
+    :param robot: the robot and its configuration.
+    :param morphology: the starting morphology (default adult).
+    :param frame_skip: physics steps per env step.
+    :param render_mode: None, ``"rgb_array"`` or ``"human"``.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
     _NO_RESET = np.zeros(1, dtype=bool)
 
-    def _init_closed_loop(self, morphology, frame_skip, motor_noise, render_mode, action_space, obs_size,
-                          solver=None):
-        self.observation_space, self.action_space = self._init_robot(frame_skip, action_space, obs_size)
-        self.metadata = dict(self.metadata, render_fps=max(1, round(1 / (self.frame_skip * self.dt))))
-        self._init_common(morphology, motor_noise, render_mode, solver)
+    def __init__(self, robot: Robot, morphology=None, frame_skip: int = 10, render_mode=None):
+        self.robot = robot
+        self.observation_space = self._init_lanes(frame_skip)
+        self.action_space = robot.command_space
+        self.metadata = dict(self.metadata, render_fps=max(1, round(1 / (self.frame_skip * robot.dt))))
+        _SingleRobotEnv.__init__(self, robot, morphology, render_mode)
 
     def reset(self, *, seed=None, options=None):
         self._start_episode(seed)
@@ -427,7 +385,7 @@ class ClosedLoopEnv(_ClosedLoopRobot, RobotEnv):
     def step(self, action):
         if self.world is None:
             raise RuntimeError("call reset() before step()")
-        if self.state.elapsed[0] >= self.episode_steps:
+        if self.state.elapsed[0] >= self.robot.episode_steps:
             raise RuntimeError("the episode is over: call reset()")
         command = check_action_array(action, self.action_space.shape, type(self).__name__)
         obs, reward, terminated, truncated = self._advance(command[None], self._NO_RESET)
@@ -440,16 +398,16 @@ class ClosedLoopEnv(_ClosedLoopRobot, RobotEnv):
         """The current frame; before the first reset, the robot settled at its starting morphology."""
         if self.render_mode is None:
             return None
-        world = self.world if self.world is not None else self._settled_world([self.morphology],
-                                                                              [np.random.default_rng(0)])
-        frame = self._draw(world, 0)
+        world = self.world if self.world is not None else self.robot.settled_world([self.morphology],
+                                                                                   [np.random.default_rng(0)])
+        frame = self.robot.draw_closed_loop(world, 0)
         if self.render_mode == "human":
             self._viewer.show(frame)
             return None
         return frame
 
 
-class ClosedLoopVectorEnv(_ClosedLoopRobot, RobotVectorEnv):
+class ClosedLoopVectorEnv(_ClosedLoopLanes, _RobotVectorEnv):
     """N closed-loop robots in one World: one kernel call per ``step``.
 
     Sub-env i of ``reset(seed=s)`` reproduces a single env reset with seed
@@ -461,21 +419,24 @@ class ClosedLoopVectorEnv(_ClosedLoopRobot, RobotVectorEnv):
     expects, and ``infos`` holds the ended episode's last ``info``).
     """
 
-    def _init_closed_loop(self, num_envs, morphology, frame_skip, motor_noise, render_mode, autoreset_mode,
-                          action_space, obs_size, solver=None):
-        single_observation_space, action_space = self._init_robot(frame_skip, action_space, obs_size)
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50, "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, robot: Robot, num_envs: int = 1, morphology=None, frame_skip: int = 10,
+                 render_mode=None, autoreset_mode=AutoresetMode.NEXT_STEP):
+        self.robot = robot
+        single_observation_space = self._init_lanes(frame_skip)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; use 'rgb_array'")
         autoreset_mode = AutoresetMode(autoreset_mode)
         if autoreset_mode == AutoresetMode.DISABLED:
             raise ValueError("autoreset_mode must be NEXT_STEP or SAME_STEP")
-        RobotVectorEnv.__init__(self, num_envs, morphology, motor_noise, solver)
+        _RobotVectorEnv.__init__(self, robot, num_envs, morphology)
         self.metadata = dict(self.metadata, autoreset_mode=autoreset_mode)
         self.render_mode = render_mode
         self.single_observation_space = single_observation_space
-        self.single_action_space = action_space
+        self.single_action_space = robot.command_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = batch_space(action_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
 
     def reset(self, *, seed=None, options=None):
@@ -489,9 +450,9 @@ class ClosedLoopVectorEnv(_ClosedLoopRobot, RobotVectorEnv):
         """Start new episodes in ``lanes`` (settled in a batch of their own); fill their obs rows."""
         for i in lanes:
             self.morphologies[i] = self._pending[i]
-        fresh = self._settled_world([self.morphologies[i] for i in lanes], [self._rngs[i] for i in lanes])
+        fresh = self.robot.settled_world([self.morphologies[i] for i in lanes], [self._rngs[i] for i in lanes])
         self.world.copy_lanes(fresh, np.arange(lanes.size), lanes)
-        st = ClosedLoopState(fresh, self.settle_steps)
+        st = ClosedLoopState(fresh, self.robot.settle_steps)
         self.state.restart(lanes, st)
         obs[lanes] = self._observe(fresh, st)
 
@@ -520,4 +481,4 @@ class ClosedLoopVectorEnv(_ClosedLoopRobot, RobotVectorEnv):
     def render(self):
         if self.render_mode != "rgb_array" or self.world is None:
             return None
-        return tuple(self._draw(self.world, i) for i in range(self.num_envs))
+        return tuple(self.robot.draw_closed_loop(self.world, i) for i in range(self.num_envs))

@@ -1,162 +1,27 @@
 """Gymnasium environments of the 3D voxel robot (Kriegman, Cheney & Bongard 2018): open-loop gaits (ES)
-and closed loop (RL)."""
+and closed loop (RL).
+
+Each registered id is a thin subclass of an env class of :mod:`devoevo_gym.envs.base`
+that builds its :class:`~devoevo_gym.robots.voxel.VoxelRobot` from its kwargs.
+"""
 
 from __future__ import annotations
 
-import numpy as np
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 
-from devoevo_gym import rendering
-from devoevo_gym.envs.base import (DIVERGED_REWARD, ClosedLoopEnv, ClosedLoopVectorEnv, GaitEnv, GaitVectorEnv,
-                                   diverged_lanes)
-from devoevo_gym.morphology import Morphology
-from devoevo_gym.physics import World
+from devoevo_gym.envs.base import ClosedLoopEnv, ClosedLoopVectorEnv, GaitEnv, GaitVectorEnv
 from devoevo_gym.robots import voxel as vx
+from devoevo_gym.robots.voxel import VoxelRobot
 
-SETTLE_STEPS = round(vx.SETTLE_TIME / vx.DT)
-PRENATAL_STEPS = round(vx.PRENATAL_TIME / vx.DT)   # the voxels grow from nominal to their size (0.25 s)
-EPISODE_STEPS = round(vx.EPISODE_TIME / vx.DT)
-GROWTH_STEPS = round(0.01 / vx.DT)      # evo-devo: sizes and phases updated every 10 ms
-FRAME_STEPS = round(0.05 / vx.DT)       # a rendered frame every 50 ms (20 fps)
-N_VOXELS = int(np.prod(vx.LATTICE))
+# the voxel robot's simulation, where the tools and tests have always found it
+from devoevo_gym.robots.voxel import (EPISODE_STEPS, GROWTH_STEPS, N_VOXELS, SETTLE_STEPS,  # noqa: F401, E402
+                                      draw_voxel_robot, grow_and_settle, make_world, run_voxel_gaits)
 
-
-def make_world(morphologies, start_sizes, solver=None) -> World:
-    """A World of voxel robots (no motor noise: Kriegman et al. have none), at nominal size.
-
-    Every voxel starts at its nominal size, as Voxelyze's voxels do
-    (``ResetVoxel``), channels and contact radii included;
-    :func:`run_voxel_gaits` then grows them to ``start_sizes`` over the first
-    0.25 s.
-
-    :param start_sizes: (n_bodies, n_voxels) the voxels' genetic size factors
-        at the start of the episode, checked here.
-    :param solver: a solver name (``"converged"``, the default: for this robot
-        :data:`~devoevo_gym.robots.voxel.CONVERGED_SOLVER`, 8 substeps of 5
-        sweeps; ``"paper"``: one 2 ms step of 5 sweeps) or
-        :class:`~devoevo_gym.physics.Solver`.
-    """
-    morphologies = [Morphology.coerce(m) for m in morphologies]
-    n = int(np.prod(vx.LATTICE))
-    start_sizes = np.asarray(start_sizes, dtype=float)
-    if start_sizes.shape != (len(morphologies), n):
-        raise ValueError(f"start_sizes must have shape ({len(morphologies)}, {n}), got {start_sizes.shape}")
-    bodies = [vx.build_body(m, np.ones(n)) for m in morphologies]
-    world = World(bodies, gravity=[vx.GRAVITY * m.gravity for m in morphologies], noise_std=0.0,
-                  noise_keys=np.zeros(len(bodies), np.uint64), dt=vx.DT, solver=vx.solver(solver), restitution=0.0,
-                  omega=2 * np.pi * vx.FREQUENCY, actuation_step=SETTLE_STEPS, channel_bounds=vx.SCALE_BOUNDS)
-    world.set_offsets(np.ones((n, len(bodies))))
-    return world
+VOXEL_OBS_SIZE = vx.OBS_SIZE
+GAIT_FPS = round(1 / (vx.FRAME_STEPS * vx.DT))
 
 
-def _set_voxels(world: World, sizes, phases):
-    offset, amplitude, phase = vx.gait_channels(sizes, phases)
-    world.set_gait(amplitude, phase, offset)
-
-
-def grow_and_settle(world: World, sizes, phases, half_side, until_step: int = SETTLE_STEPS) -> None:
-    """Run a nominal-size world (:func:`make_world`) to ``until_step``: the voxels grow
-    linearly from nominal to ``sizes`` over the first 0.25 s, one control step at a time
-    (Voxelyze's prenatal development), then hold them.  No actuation before 0.5 s.
-
-    :param sizes, phases: (n_bodies, n_voxels) the genetic sizes and the phases.
-    :param half_side: (n_voxels, n_bodies) half the nominal side of each voxel (its
-        contact radius at size 1).
-    """
-    while world.step < min(until_step, PRENATAL_STEPS):
-        current = vx.prenatal_sizes(sizes, world.step * vx.DT)
-        _set_voxels(world, current, phases)
-        world.set_radius(half_side * current.T)
-        world.run(1)
-    if world.step < until_step:
-        _set_voxels(world, sizes, phases)
-        world.set_radius(half_side * np.asarray(sizes, float).T)
-        world.run(until_step - world.step)
-
-
-def draw_voxel_robot(world: World, lane: int = 0, width: int = 640, height: int = 400,
-                     size_factors=None) -> np.ndarray:
-    """An RGB frame of one lane: shaded cubes, scaled and coloured by their actuation.
-
-    :param size_factors: (n_voxels,) each voxel's size without actuation;
-        default: the channel offsets (the gait envs' sizes).
-    """
-    offsets = world.ch_offset[:, lane]
-    factors = offsets if size_factors is None else np.asarray(size_factors, dtype=float)
-    phase_t = world.omega * max(world.step - 1 - world.actuation_step, 0) * world.dt
-    active = world.step > world.actuation_step
-    pulse = world.ch_amp[:, lane] * (np.sin(phase_t) * world.ch_cos[:, lane] + np.cos(phase_t) * world.ch_sin[:, lane])
-    channel = np.clip(offsets + pulse * active, *world.channel_bounds)          # the voxels' current scales
-    scales = np.divide(channel, factors, out=np.ones_like(channel), where=factors > 0) - 1.0
-    return rendering.draw_voxels(world.pos[:, :, lane].T, 2 * world.radius[:, lane] * (1 + scales), scales,
-                                 width=width, height=height)
-
-
-def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> dict:
-    """Simulate 10.5 s voxel episodes for every lane; distances in body lengths from 0.5 s.
-
-    :param genes: :func:`devoevo_gym.robots.voxel.decode` output, one row per lane.
-    :param on_chunk: called with the world after each chunk (evo-devo updates, tests).
-    """
-    n = world.n_bodies
-    evo_devo = not (np.array_equal(genes["size_start"], genes["size_end"])
-                    and np.array_equal(genes["phase_start"], genes["phase_end"]))
-    radius_per_size = world.radius[:, :n].copy()                        # half the voxel side, per lane
-    grow_and_settle(world, genes["size_start"], genes["phase_start"], radius_per_size)
-    # progress along the engine's x axis: Kriegman's finalDistY (see devoevo_gym.robots.voxel)
-    x0 = world.centre()[0, :n].copy()
-    angle0 = world.track_angle[:n].copy()
-    if on_chunk is not None:
-        on_chunk(world)
-    while world.step < EPISODE_STEPS:
-        steps = GROWTH_STEPS if (evo_devo or on_chunk is not None) else EPISODE_STEPS - world.step
-        if evo_devo:
-            # linear from the start values at 0.5 s to the end values at 10.5 s
-            p = (world.step - SETTLE_STEPS) / (EPISODE_STEPS - SETTLE_STEPS)
-            sizes = genes["size_start"] + p * (genes["size_end"] - genes["size_start"])
-            _set_voxels(world, sizes, genes["phase_start"] + p * (genes["phase_end"] - genes["phase_start"]))
-            world.set_radius(radius_per_size * sizes.T)                  # contact follows the size
-        world.run(min(steps, EPISODE_STEPS - world.step))
-        if on_chunk is not None:
-            on_chunk(world)
-    finite = ~diverged_lanes(world)
-    distance = np.where(finite, (world.centre()[0, :n] - x0) / vx.BODY_LENGTH, DIVERGED_REWARD)
-    revolutions = np.where(finite, (world.track_angle[:n] - angle0) / (2 * np.pi), 0.0)
-    return {"fitness": distance, "distance": distance, "revolutions": revolutions,
-            "rolled": np.abs(revolutions) >= 2.0, "finite": finite}
-
-
-class _VoxelGait:
-    """The voxel robot's hooks for the gait envs (see envs.base); no motor noise."""
-
-    resolve_solver = staticmethod(vx.solver)
-
-    def _init_voxel_gait(self, encoding):
-        self.genes = vx.n_genes(encoding)
-        self.encoding = encoding
-        return spaces.Box(0.0, 1.0, (self.genes,), np.float32)
-
-    def _run_episodes(self, morphologies, genotypes, keys, on_frame=None) -> dict:
-        genes = vx.decode(genotypes, self.encoding)
-        on_chunk = None
-        if on_frame is not None:
-            def on_chunk(world):
-                if (world.step - SETTLE_STEPS) % FRAME_STEPS == 0:
-                    on_frame(world)
-
-        return run_voxel_gaits(make_world(morphologies, genes["size_start"], self.solver), genes, on_chunk)
-
-    def _draw(self, world: World) -> np.ndarray:
-        return draw_voxel_robot(world)
-
-    def _rest_world(self) -> World:
-        world = make_world([self.morphology], [np.ones(N_VOXELS)], self.solver)
-        _set_voxels(world, np.ones((1, N_VOXELS)), np.zeros((1, N_VOXELS)))
-        return world
-
-
-class VoxelGaitEnv(_VoxelGait, GaitEnv):
+class VoxelGaitEnv(GaitEnv):
     """The voxel robot of Kriegman et al. 2018: one step evaluates a whole 10.5 s gait.
 
     ## Description
@@ -208,69 +73,24 @@ class VoxelGaitEnv(_VoxelGait, GaitEnv):
     * v0: initial version.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": round(1 / (FRAME_STEPS * vx.DT))}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": GAIT_FPS}
 
     def __init__(self, encoding: str = "evo", morphology=None, render_mode=None, solver=None):
-        self._init_gait(morphology, False, render_mode, self._init_voxel_gait(encoding), solver)
+        super().__init__(VoxelRobot(solver, encoding), morphology, render_mode)
 
 
-class VoxelGaitVectorEnv(_VoxelGait, GaitVectorEnv):
+class VoxelGaitVectorEnv(GaitVectorEnv):
     """N voxel gait episodes per ``step`` in one batched kernel call (same-step autoreset;
     see :class:`devoevo_gym.envs.base.GaitVectorEnv`).  The kwargs are :class:`VoxelGaitEnv`'s,
     without rendering."""
 
-    metadata = {"render_modes": [], "render_fps": 20, "autoreset_mode": AutoresetMode.SAME_STEP}
+    metadata = {"render_modes": [], "render_fps": GAIT_FPS, "autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, num_envs: int = 1, encoding: str = "evo", morphology=None, render_mode=None, solver=None):
-        self._init_gait(num_envs, morphology, False, render_mode, self._init_voxel_gait(encoding), solver)
+        super().__init__(VoxelRobot(solver, encoding), num_envs, morphology, render_mode)
 
 
-# ---------------------------------------------------------------------------
-# Closed loop
-# ---------------------------------------------------------------------------
-
-VOXEL_COMMAND_SPACE = spaces.Box(-1.0, 1.0, (N_VOXELS,), np.float32)
-VOXEL_OBS_SIZE = 6 * N_VOXELS + 4
-
-
-class _VoxelClosedLoop:
-    """The voxel robot's timing and hooks for the closed-loop envs (see envs.base)."""
-
-    resolve_solver = staticmethod(vx.solver)
-
-    dt = vx.DT
-    settle_steps = SETTLE_STEPS
-    episode_steps = EPISODE_STEPS
-    distance_unit = vx.BODY_LENGTH
-
-    def _settled_world(self, morphologies, rngs) -> World:
-        # deterministic (no motor noise): the RNGs are not drawn from
-        world = make_world(morphologies, [np.ones(N_VOXELS)] * len(morphologies), self.solver)
-        world.set_offsets(np.ones((N_VOXELS, len(morphologies))))
-        world.run(SETTLE_STEPS)
-        return world
-
-    def _apply_commands(self, world: World, commands: np.ndarray) -> None:
-        """Commands (n, 48) in [-1, 1] -> voxel scales 1 +- 0.14 (the gait's amplitude)."""
-        world.set_offsets(1.0 + vx.ACTUATION * np.clip(commands, -1.0, 1.0).T)
-
-    def _observe(self, world: World, state) -> np.ndarray:
-        """(n_bodies, VOXEL_OBS_SIZE) float32 observations, see VoxelEnv's table."""
-        n = world.n_bodies
-        rel = world.pos[:, :, :n] - world.centre()[:, None, :n]          # (3, 48, n)
-        vel = world.vel[:, :, :n]
-        angle = world.track_angle[:n]
-        t = (state.elapsed * vx.DT - vx.SETTLE_TIME) / (vx.EPISODE_TIME - vx.SETTLE_TIME)
-        obs = np.concatenate([rel.reshape(-1, n).T, vel.reshape(-1, n).T,
-                              np.stack([np.sin(angle), np.cos(angle), state.angular_velocity,
-                                        np.broadcast_to(t, (n,))], axis=1)], axis=1)
-        return np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
-
-    def _draw(self, world: World, lane: int) -> np.ndarray:
-        return draw_voxel_robot(world, lane, size_factors=np.ones(N_VOXELS))    # the commands are the scales
-
-
-class VoxelEnv(_VoxelClosedLoop, ClosedLoopEnv):
+class VoxelEnv(ClosedLoopEnv):
     """Closed-loop control of the voxel robot, for reinforcement learning.
 
     ## Description
@@ -326,11 +146,10 @@ class VoxelEnv(_VoxelClosedLoop, ClosedLoopEnv):
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
 
     def __init__(self, morphology=None, frame_skip: int = 10, render_mode=None, solver=None):
-        self._init_closed_loop(morphology, frame_skip, False, render_mode, VOXEL_COMMAND_SPACE, VOXEL_OBS_SIZE,
-                               solver)
+        super().__init__(VoxelRobot(solver), morphology, frame_skip, render_mode)
 
 
-class VoxelVectorEnv(_VoxelClosedLoop, ClosedLoopVectorEnv):
+class VoxelVectorEnv(ClosedLoopVectorEnv):
     """N closed-loop voxel robots in one World: one kernel call per ``step``
     (see :class:`devoevo_gym.envs.base.ClosedLoopVectorEnv` for the autoreset)."""
 
@@ -338,5 +157,4 @@ class VoxelVectorEnv(_VoxelClosedLoop, ClosedLoopVectorEnv):
 
     def __init__(self, num_envs: int = 1, morphology=None, frame_skip: int = 10, render_mode=None,
                  autoreset_mode=AutoresetMode.NEXT_STEP, solver=None):
-        self._init_closed_loop(num_envs, morphology, frame_skip, False, render_mode, autoreset_mode,
-                               VOXEL_COMMAND_SPACE, VOXEL_OBS_SIZE, solver)
+        super().__init__(VoxelRobot(solver), num_envs, morphology, frame_skip, render_mode, autoreset_mode)

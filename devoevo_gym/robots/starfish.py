@@ -23,12 +23,18 @@ own motor noise added to alpha.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import warnings
+from functools import lru_cache
 
 import numpy as np
+from gymnasium import spaces
 
+from devoevo_gym import rendering
 from devoevo_gym.morphology import Morphology
-from devoevo_gym.physics import Body
+from devoevo_gym.physics import Body, World
+from devoevo_gym.robots.base import GaitResult, Robot, new_key
 
 # --- the paper's numbers (Supplementary, "Simulation Details") --------------
 DT = 0.005
@@ -215,3 +221,198 @@ def encode(amplitudes, phases) -> np.ndarray:
 def muscle_channels(group_values: np.ndarray) -> np.ndarray:
     """Per-group values (12, n) -> per-muscle channel values (96, n)."""
     return group_values[MUSCLE_GROUPS]
+
+
+# --- the simulation ----------------------------------------------------------
+
+FRAME_STEPS = 10                    # physics steps between rendered frames (20 fps)
+GROWTH_START, GROWTH_END = 10.0, 40.0   # evo-devo: the robot grows between these times (s)
+GROWTH_STEPS = 10                   # ... its rest lengths updated every this many steps
+RENDER_FPS = round(1 / (FRAME_STEPS * DT))
+GENOTYPE_SPACE = spaces.Box(0.0, 1.0, (N_GENES,), np.float32)
+COMMAND_SPACE = spaces.Box(-1.0, 1.0, (N_GROUPS,), np.float32)
+OBS_SIZE = 4 * N_NODES + 4
+
+
+@lru_cache(maxsize=256)
+def _body(morphology: Morphology):
+    return build_body(morphology)
+
+
+def make_world(morphologies, noise_keys, noise_std: float = MOTOR_NOISE_STD, solver=None) -> World:
+    """A World holding one starfish per morphology, with its motor-noise key.
+
+    :param solver: a solver name (``"converged"``, the default; ``"paper"``) or
+        :class:`~devoevo_gym.physics.Solver`.
+    """
+    morphologies = [Morphology.coerce(m) for m in morphologies]
+    for m in set(morphologies):
+        _warn_outside_validated_range(m)
+    return World([_body(m) for m in morphologies],
+                 gravity=[GRAVITY * m.gravity for m in morphologies],
+                 noise_std=noise_std, noise_keys=np.asarray(noise_keys, dtype=np.uint64),
+                 dt=DT, solver=solver, restitution=RESTITUTION, bounce_speed=BOUNCE_SPEED,
+                 sliding_speed=SLIDING_SPEED, actuation_step=SETTLE_STEPS)
+
+
+def _warn_outside_validated_range(morphology: Morphology) -> None:
+    for name, (low, high) in VALIDATED_RANGE.items():
+        value = getattr(morphology, name)
+        if not low <= value <= high:
+            # one message per coefficient and side, so a developmental run warns once
+            side = f"below {low:g}" if value < low else f"above {high:g}"
+            warnings.warn(f"starfish {name} {side} lies outside the range the physics is validated for "
+                          f"({low:g}..{high:g}; python -m benchmarks.physics): results may be numerical artefacts",
+                          stacklevel=3)
+
+
+def episode_steps(episode_time: float) -> int:
+    """Physics steps of an episode of ``episode_time`` seconds (settling included)."""
+    if not (isinstance(episode_time, (int, float)) and math.isfinite(episode_time)) or episode_time <= SETTLE_TIME:
+        raise ValueError(f"episode_time must be a number of seconds > the settling time "
+                         f"{SETTLE_TIME:.2f} s, got {episode_time!r}")
+    return round(episode_time / DT)
+
+
+def growth_size(t: float, start, end):
+    """Evo-devo size at time t: ``start`` until 10 s, linear to ``end`` at 40 s, then ``end``."""
+    p = min(max((t - GROWTH_START) / (GROWTH_END - GROWTH_START), 0.0), 1.0)
+    return np.asarray(start) + (np.asarray(end) - np.asarray(start)) * p
+
+
+def run_gaits(world: World, genotypes, on_frame=None, steps: int = EPISODE_STEPS, growth=None) -> GaitResult:
+    """Simulate whole gait episodes (settling then actuation) for every lane.
+
+    :param genotypes: (n_bodies, 24) normalised genotypes (validated).
+    :param on_frame: called with the world every FRAME_STEPS steps (rendering).
+    :param steps: episode length in physics steps (60 s by default).
+    :param growth: ``(start_sizes, end_sizes)``, each (n_bodies,): grow the
+        robots within the episode (evo-devo), the world having been built at
+        the start sizes; rest lengths are updated every GROWTH_STEPS steps.
+    :returns: fitness = distance (m) of the body centre from the start of actuation.
+    """
+    amplitude, phase = decode(genotypes)
+    if amplitude.shape[0] != world.n_bodies:
+        raise ValueError(f"expected {world.n_bodies} genotypes, got {amplitude.shape[0]}")
+    world.set_gait(muscle_channels(amplitude.T), muscle_channels(phase.T))
+    stops = {SETTLE_STEPS, steps}
+    if on_frame is not None:
+        on_frame(world)
+        stops |= set(range(FRAME_STEPS, steps + 1, FRAME_STEPS))
+    growth_from = round(GROWTH_START / DT)
+    growth_to = round(GROWTH_END / DT)
+    if growth is not None:
+        stops |= set(range(growth_from, min(growth_to, steps) + 1, GROWTH_STEPS))
+    x0 = angle0 = None
+    for stop in sorted(stops):
+        if growth is not None and growth_from <= world.step <= growth_to:
+            world.set_rest_lengths(*rest_lengths(growth_size(world.step * DT, *growth)))
+        world.run(stop - world.step)
+        if stop == SETTLE_STEPS:
+            n = world.n_bodies
+            x0 = world.centre()[0, :n].copy()
+            angle0 = world.track_angle[:n].copy()
+        if on_frame is not None and stop % FRAME_STEPS == 0:
+            on_frame(world)
+    return GaitResult.measure(world, x0, angle0, StarfishRobot.metres_per_unit, StarfishRobot.rolling_revolutions)
+
+
+def _check_growth(size):
+    if size is None:
+        return None
+    if not (isinstance(size, (int, float)) and math.isfinite(size) and size > 0):
+        raise ValueError(f"growth_start_size must be a finite number > 0, got {size!r}")
+    return float(size)
+
+
+def _gait_world(morphologies, keys, noise_std, growth_start_size, solver=None):
+    """The World of a gait episode and its growth (None, or start and end sizes)."""
+    if growth_start_size is None:
+        return make_world(morphologies, keys, noise_std, solver), None
+    children = [dataclasses.replace(m, size=growth_start_size) for m in morphologies]
+    ends = np.array([m.size for m in morphologies])
+    return make_world(children, keys, noise_std, solver), (np.full(len(ends), growth_start_size), ends)
+
+
+def draw_starfish(world: World, lane: int = 0, width: int = 640, height: int = 400) -> np.ndarray:
+    """An RGB frame of one lane: floor, springs (muscles coloured by command), centre."""
+    pos = world.pos[:, :, lane].T
+    colours = [rendering.FLEXIBLE if k == "flexible" else rendering.RIGID for k in SPRING_KINDS]
+    widths = np.where(SPRING_KINDS == "muscle", 3, 2)
+    rest0 = world.act_rest0[:, lane]
+    for m, s in enumerate(MUSCLE_SPRINGS):
+        # the command is the relative change of the muscle's rest length
+        colours[s] = rendering.muscle_colour(world.rest[s, lane] / rest0[m] - 1.0, MAX_AMPLITUDE)
+    centre = world.centre()[:, lane]
+    return rendering.draw_springs_2d(pos, SPRINGS, colours, widths, centre, width=width, height=height)
+
+
+class StarfishRobot(Robot):
+    """The starfish as its envs see it (:mod:`devoevo_gym.robots.base`).
+
+    :param solver: the physics solver (``"converged"``, ``"paper"``, ...).
+    :param motor_noise: False switches the motor noise off.
+    :param episode_time: a gait episode's length in s, settling included (the
+        closed-loop episode is always 60 s).
+    :param growth_start_size: evo-devo: grow within each gait episode from this
+        size (at 10 s) to the morphology's (at 40 s).
+    """
+
+    name = "starfish"
+    rolling_revolutions = ROLL_REVOLUTIONS
+    dt = DT
+    settle_steps = SETTLE_STEPS
+    episode_steps = EPISODE_STEPS
+    render_fps = RENDER_FPS
+    command_space = COMMAND_SPACE
+    observation_size = OBS_SIZE
+    genotype_space = GENOTYPE_SPACE
+
+    def __init__(self, solver=None, motor_noise: bool = True, episode_time: float = EPISODE_TIME,
+                 growth_start_size=None):
+        self.gait_steps = episode_steps(episode_time)
+        self.growth_start_size = _check_growth(growth_start_size)
+        super().__init__(solver, motor_noise)
+
+    @property
+    def noise_std(self) -> float:
+        return MOTOR_NOISE_STD * self.motor_noise
+
+    def run_gaits(self, morphologies, genotypes, keys, on_frame=None) -> GaitResult:
+        genotypes = check_genotypes(genotypes)
+        world, growth = _gait_world(morphologies, keys, self.noise_std, self.growth_start_size, self.solver)
+        return run_gaits(world, genotypes, on_frame, self.gait_steps, growth)
+
+    def rest_world(self, morphology) -> World:
+        return make_world([morphology], [0], 0.0, self.solver)
+
+    def settled_world(self, morphologies, rngs) -> World:
+        world = make_world(morphologies, [new_key(r) for r in rngs], self.noise_std, self.solver)
+        world.run(SETTLE_STEPS)
+        return world
+
+    def apply_commands(self, world: World, commands: np.ndarray) -> None:
+        """Commands (n, 12) in [-1, 1] -> constant muscle channels (scaled to +-0.2)."""
+        groups = np.clip(commands, -1.0, 1.0).T * MAX_AMPLITUDE
+        world.set_offsets(muscle_channels(groups))
+
+    def observe(self, world: World, elapsed, angular_velocity) -> np.ndarray:
+        """(n_bodies, OBS_SIZE) float32 observations, see StarfishEnv's table."""
+        n = world.n_bodies
+        centre = world.centre()[:, :n]                        # (2, n)
+        angle = world.track_angle[:n]
+        c, s = np.cos(angle), np.sin(angle)
+        rel = world.pos[:, :, :n] - centre[:, None, :]         # (2, N, n)
+        vel = world.vel[:, :, :n]
+        # rotate by -angle: world frame -> body frame
+        px = c * rel[0] + s * rel[1]
+        py = -s * rel[0] + c * rel[1]
+        vx = c * vel[0] + s * vel[1]
+        vy = -s * vel[0] + c * vel[1]
+        t = (elapsed * DT - SETTLE_TIME) / (EPISODE_TIME - SETTLE_TIME)
+        obs = np.concatenate([px.T, py.T, vx.T, vy.T,
+                              np.stack([s, c, angular_velocity, np.broadcast_to(t, (n,))], axis=1)], axis=1)
+        return np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
+
+    def draw(self, world: World, lane: int = 0) -> np.ndarray:
+        return draw_starfish(world, lane)

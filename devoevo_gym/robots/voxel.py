@@ -45,10 +45,13 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+from gymnasium import spaces
 
+from devoevo_gym import rendering
 from devoevo_gym.morphology import Morphology
-from devoevo_gym.physics import Body, Solver
+from devoevo_gym.physics import Body, Solver, World
 from devoevo_gym.physics.solver import SOLVERS
+from devoevo_gym.robots.base import GaitResult, Robot
 
 VOXEL = 0.01                 # nominal voxel side (m)
 YOUNG = 5e6                  # Pa
@@ -275,3 +278,198 @@ def build_body(morphology=None, sizes=None, shape=LATTICE) -> Body:
                 stiffness=stiffness, muscle_springs=np.arange(len(pairs)), muscle_channels=pairs,
                 muscle_rest0=np.zeros(len(pairs)), muscle_gain=np.stack([half_length, half_length], axis=1),
                 n_channels=n, track_nodes=np.arange(n), friction=np.full(n, FRICTION), radius=radius)
+
+
+# --- the simulation ----------------------------------------------------------
+
+SETTLE_STEPS = round(SETTLE_TIME / DT)
+PRENATAL_STEPS = round(PRENATAL_TIME / DT)   # the voxels grow from nominal to their size (0.25 s)
+EPISODE_STEPS = round(EPISODE_TIME / DT)
+GROWTH_STEPS = round(0.01 / DT)      # evo-devo: sizes and phases updated every 10 ms
+FRAME_STEPS = round(0.05 / DT)       # a rendered frame every 50 ms (20 fps)
+N_VOXELS = int(np.prod(LATTICE))
+COMMAND_SPACE = spaces.Box(-1.0, 1.0, (N_VOXELS,), np.float32)
+OBS_SIZE = 6 * N_VOXELS + 4
+
+
+def make_world(morphologies, start_sizes, solver=None) -> World:
+    """A World of voxel robots (no motor noise: Kriegman et al. have none), at nominal size.
+
+    Every voxel starts at its nominal size, as Voxelyze's voxels do
+    (``ResetVoxel``), channels and contact radii included;
+    :func:`run_voxel_gaits` then grows them to ``start_sizes`` over the first
+    0.25 s.
+
+    :param start_sizes: (n_bodies, n_voxels) the voxels' genetic size factors
+        at the start of the episode, checked here.
+    :param solver: a solver name (``"converged"``, the default: for this robot
+        :data:`CONVERGED_SOLVER`, 8 substeps of 5 sweeps; ``"paper"``: one 2 ms
+        step of 5 sweeps) or :class:`~devoevo_gym.physics.Solver`.
+    """
+    morphologies = [Morphology.coerce(m) for m in morphologies]
+    n = N_VOXELS
+    start_sizes = np.asarray(start_sizes, dtype=float)
+    if start_sizes.shape != (len(morphologies), n):
+        raise ValueError(f"start_sizes must have shape ({len(morphologies)}, {n}), got {start_sizes.shape}")
+    bodies = [build_body(m, np.ones(n)) for m in morphologies]
+    world = World(bodies, gravity=[GRAVITY * m.gravity for m in morphologies], noise_std=0.0,
+                  noise_keys=np.zeros(len(bodies), np.uint64), dt=DT, solver=VoxelRobot.resolve_solver(solver),
+                  restitution=0.0, omega=2 * np.pi * FREQUENCY, actuation_step=SETTLE_STEPS,
+                  channel_bounds=SCALE_BOUNDS)
+    world.set_offsets(np.ones((n, len(bodies))))
+    return world
+
+
+def _set_voxels(world: World, sizes, phases):
+    offset, amplitude, phase = gait_channels(sizes, phases)
+    world.set_gait(amplitude, phase, offset)
+
+
+def grow_and_settle(world: World, sizes, phases, half_side, until_step: int = SETTLE_STEPS) -> None:
+    """Run a nominal-size world (:func:`make_world`) to ``until_step``: the voxels grow
+    linearly from nominal to ``sizes`` over the first 0.25 s, one control step at a time
+    (Voxelyze's prenatal development), then hold them.  No actuation before 0.5 s.
+
+    :param sizes, phases: (n_bodies, n_voxels) the genetic sizes and the phases.
+    :param half_side: (n_voxels, n_bodies) half the nominal side of each voxel (its
+        contact radius at size 1).
+    """
+    while world.step < min(until_step, PRENATAL_STEPS):
+        current = prenatal_sizes(sizes, world.step * DT)
+        _set_voxels(world, current, phases)
+        world.set_radius(half_side * current.T)
+        world.run(1)
+    if world.step < until_step:
+        _set_voxels(world, sizes, phases)
+        world.set_radius(half_side * np.asarray(sizes, float).T)
+        world.run(until_step - world.step)
+
+
+def draw_voxel_robot(world: World, lane: int = 0, width: int = 640, height: int = 400,
+                     size_factors=None) -> np.ndarray:
+    """An RGB frame of one lane: shaded cubes, scaled and coloured by their actuation.
+
+    :param size_factors: (n_voxels,) each voxel's size without actuation;
+        default: the channel offsets (the gait envs' sizes).
+    """
+    offsets = world.ch_offset[:, lane]
+    factors = offsets if size_factors is None else np.asarray(size_factors, dtype=float)
+    phase_t = world.omega * max(world.step - 1 - world.actuation_step, 0) * world.dt
+    active = world.step > world.actuation_step
+    pulse = world.ch_amp[:, lane] * (np.sin(phase_t) * world.ch_cos[:, lane] + np.cos(phase_t) * world.ch_sin[:, lane])
+    channel = np.clip(offsets + pulse * active, *world.channel_bounds)          # the voxels' current scales
+    scales = np.divide(channel, factors, out=np.ones_like(channel), where=factors > 0) - 1.0
+    return rendering.draw_voxels(world.pos[:, :, lane].T, 2 * world.radius[:, lane] * (1 + scales), scales,
+                                 width=width, height=height)
+
+
+def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> GaitResult:
+    """Simulate 10.5 s voxel episodes for every lane; distances in body lengths from 0.5 s.
+
+    :param genes: :func:`decode` output, one row per lane.
+    :param on_chunk: called with the world after each chunk (evo-devo updates, tests).
+    """
+    n = world.n_bodies
+    evo_devo = not (np.array_equal(genes["size_start"], genes["size_end"])
+                    and np.array_equal(genes["phase_start"], genes["phase_end"]))
+    radius_per_size = world.radius[:, :n].copy()                        # half the voxel side, per lane
+    grow_and_settle(world, genes["size_start"], genes["phase_start"], radius_per_size)
+    # progress along the engine's x axis: Kriegman's finalDistY (see the module docstring)
+    x0 = world.centre()[0, :n].copy()
+    angle0 = world.track_angle[:n].copy()
+    if on_chunk is not None:
+        on_chunk(world)
+    while world.step < EPISODE_STEPS:
+        steps = GROWTH_STEPS if (evo_devo or on_chunk is not None) else EPISODE_STEPS - world.step
+        if evo_devo:
+            # linear from the start values at 0.5 s to the end values at 10.5 s
+            p = (world.step - SETTLE_STEPS) / (EPISODE_STEPS - SETTLE_STEPS)
+            sizes = genes["size_start"] + p * (genes["size_end"] - genes["size_start"])
+            _set_voxels(world, sizes, genes["phase_start"] + p * (genes["phase_end"] - genes["phase_start"]))
+            world.set_radius(radius_per_size * sizes.T)                  # contact follows the size
+        world.run(min(steps, EPISODE_STEPS - world.step))
+        if on_chunk is not None:
+            on_chunk(world)
+    return GaitResult.measure(world, x0, angle0, VoxelRobot.metres_per_unit, VoxelRobot.rolling_revolutions)
+
+
+class VoxelRobot(Robot):
+    """The voxel robot as its envs see it (:mod:`devoevo_gym.robots.base`); no motor noise.
+
+    :param solver: the physics solver (``"converged"`` means :data:`CONVERGED_SOLVER`).
+    :param encoding: the gait genotype, ``"evo"`` or ``"evo-devo"``.
+    """
+
+    name = "voxel"
+    distance_unit = "body lengths"
+    metres_per_unit = BODY_LENGTH
+    motor_noise = False
+    report = "voxel"
+    rolling_revolutions = 2.0
+    dt = DT
+    settle_steps = SETTLE_STEPS
+    episode_steps = EPISODE_STEPS
+    render_fps = round(1 / (FRAME_STEPS * DT))
+    command_space = COMMAND_SPACE
+    observation_size = OBS_SIZE
+
+    @classmethod
+    def resolve_solver(cls, spec=None) -> Solver:
+        return solver(spec)
+
+    @classmethod
+    def gene_groups(cls, encoding=None):
+        return rate_groups() if encoding is None else rate_groups(encoding)
+
+    def __init__(self, solver=None, encoding: str = "evo"):
+        self.genes = n_genes(encoding)
+        self.encoding = encoding
+        super().__init__(solver, motor_noise=False)
+
+    @property
+    def genotype_space(self) -> spaces.Box:
+        return spaces.Box(0.0, 1.0, (self.genes,), np.float32)
+
+    def run_gaits(self, morphologies, genotypes, keys, on_frame=None) -> GaitResult:
+        genes = decode(genotypes, self.encoding)
+        on_chunk = None
+        if on_frame is not None:
+            def on_chunk(world):
+                if (world.step - SETTLE_STEPS) % FRAME_STEPS == 0:
+                    on_frame(world)
+
+        return run_voxel_gaits(make_world(morphologies, genes["size_start"], self.solver), genes, on_chunk)
+
+    def rest_world(self, morphology) -> World:
+        world = make_world([morphology], [np.ones(N_VOXELS)], self.solver)
+        _set_voxels(world, np.ones((1, N_VOXELS)), np.zeros((1, N_VOXELS)))
+        return world
+
+    def settled_world(self, morphologies, rngs) -> World:
+        # deterministic (no motor noise): the RNGs are not drawn from
+        world = make_world(morphologies, [np.ones(N_VOXELS)] * len(morphologies), self.solver)
+        world.set_offsets(np.ones((N_VOXELS, len(morphologies))))
+        world.run(SETTLE_STEPS)
+        return world
+
+    def apply_commands(self, world: World, commands: np.ndarray) -> None:
+        """Commands (n, 48) in [-1, 1] -> voxel scales 1 +- 0.14 (the gait's amplitude)."""
+        world.set_offsets(1.0 + ACTUATION * np.clip(commands, -1.0, 1.0).T)
+
+    def observe(self, world: World, elapsed, angular_velocity) -> np.ndarray:
+        """(n_bodies, OBS_SIZE) float32 observations, see VoxelEnv's table."""
+        n = world.n_bodies
+        rel = world.pos[:, :, :n] - world.centre()[:, None, :n]          # (3, 48, n)
+        vel = world.vel[:, :, :n]
+        angle = world.track_angle[:n]
+        t = (elapsed * DT - SETTLE_TIME) / (EPISODE_TIME - SETTLE_TIME)
+        obs = np.concatenate([rel.reshape(-1, n).T, vel.reshape(-1, n).T,
+                              np.stack([np.sin(angle), np.cos(angle), angular_velocity,
+                                        np.broadcast_to(t, (n,))], axis=1)], axis=1)
+        return np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
+
+    def draw(self, world: World, lane: int = 0) -> np.ndarray:
+        return draw_voxel_robot(world, lane)
+
+    def draw_closed_loop(self, world: World, lane: int = 0) -> np.ndarray:
+        return draw_voxel_robot(world, lane, size_factors=np.ones(N_VOXELS))    # the commands are the scales
