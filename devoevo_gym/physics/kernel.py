@@ -66,8 +66,8 @@ cos, sin           (C, B)        cos(phase), sin(phase)
 noise_std          (B,)          motor-noise standard deviation
 noise_key          (B,)          uint64 key of each robot's motor-noise stream
 **State**
-pos, vel           D x (N, B)    particle positions / velocities (real), a tuple
-                                 of one array per axis; axis D-1 is up
+pos, vel           D x (N, B)    particle positions (float64) / velocities (real),
+                                 a tuple of one array per axis; axis D-1 is up
 rest               (S, B)        current rest length (muscles rewritten each step)
 impulse            (S, B) real   accumulated impulse of the last substep,
                                  warm-starts the next one
@@ -219,47 +219,47 @@ def _particles(sy, s):
 
 
 @njit(cache=True, inline="always")
-def _geometry(pos, rest, dirs, bias, s, b, a, e, bias_coef):
+def _geometry(pos, rest, dirs, bias, s, b, i, j, bias_coef):
     """Spring ``s``'s direction and soft bias in lane ``b``, from the positions."""
     real = dirs.dtype.type
     # positions are float64, their difference is small: the solver's precision from here
     length2 = real(0.0)
     for d in range(len(pos)):
-        delta = real(pos[d][e, b] - pos[d][a, b])
+        delta = real(pos[d][j, b] - pos[d][i, b])
         length2 += delta * delta
     length = np.sqrt(length2)
     bias[s, b] = (length - rest[s, b]) * bias_coef
     inv_length = real(1.0) / length if length > real(1e-12) else real(0.0)
     for d in range(len(pos)):
-        dirs[d, s, b] = real(pos[d][e, b] - pos[d][a, b]) * inv_length
+        dirs[d, s, b] = real(pos[d][j, b] - pos[d][i, b]) * inv_length
 
 
 @njit(cache=True, inline="always")
-def _relative_speed(vel, dirs, s, b, a, e):
-    """Lane ``b``'s speed of extension of spring ``s`` (particles ``a``, ``e``)."""
+def _relative_speed(vel, dirs, s, b, i, j):
+    """Lane ``b``'s speed of extension of spring ``s`` (particles ``i``, ``j``)."""
     cdot = dirs.dtype.type(0.0)
     for d in range(len(vel)):
-        cdot += dirs[d, s, b] * (vel[d][e, b] - vel[d][a, b])
+        cdot += dirs[d, s, b] * (vel[d][j, b] - vel[d][i, b])
     return cdot
 
 
 @njit(cache=True, inline="always")
-def _apply_impulse(vel, dirs, s, b, a, e, li, inv_mass_a, inv_mass_e):
+def _apply_impulse(vel, dirs, s, b, i, j, li, inv_mass_i, inv_mass_j):
     """Add impulse ``li`` along spring ``s`` to its particles' velocities in lane ``b``."""
-    la = li * inv_mass_a
-    le = li * inv_mass_e
+    li_i = li * inv_mass_i
+    li_j = li * inv_mass_j
     for d in range(len(vel)):
         u = dirs[d, s, b]
-        vel[d][a, b] -= la * u
-        vel[d][e, b] += le * u
+        vel[d][i, b] -= li_i * u
+        vel[d][j, b] += li_j * u
 
 
 @njit(cache=True, inline="always")
-def _soft_impulse(vel, dirs, bias, impulse, s, b, a, e, soft_mass, gamma, inv_mass_a, inv_mass_e):
+def _soft_impulse(vel, dirs, bias, impulse, s, b, i, j, soft_mass, gamma, inv_mass_i, inv_mass_j):
     """Solve spring ``s``'s soft constraint in lane ``b`` (one Gauss-Seidel update)."""
-    li = -soft_mass * (_relative_speed(vel, dirs, s, b, a, e) + bias[s, b] + gamma * impulse[s, b])
+    li = -soft_mass * (_relative_speed(vel, dirs, s, b, i, j) + bias[s, b] + gamma * impulse[s, b])
     impulse[s, b] += li
-    _apply_impulse(vel, dirs, s, b, a, e, li, inv_mass_a, inv_mass_e)
+    _apply_impulse(vel, dirs, s, b, i, j, li, inv_mass_i, inv_mass_j)
 
 
 @njit(**_JIT)
@@ -273,22 +273,166 @@ def _solve_springs(vel, sy, dirs, bias, impulse, relax):
     inv_mass = sy.inv_mass
     soft_mass, gamma, link_mass = sy.soft_mass, sy.gamma, sy.link_mass
     for s in range(S):
-        a, e = _particles(sy, s)
+        i, j = _particles(sy, s)
         if relax and sy.rigid[s]:
             for b in range(B):
-                li = -link_mass[s, b] * _relative_speed(vel, dirs, s, b, a, e)
+                li = -link_mass[s, b] * _relative_speed(vel, dirs, s, b, i, j)
                 impulse[s, b] += li
-                _apply_impulse(vel, dirs, s, b, a, e, li, inv_mass[a, b], inv_mass[e, b])
+                _apply_impulse(vel, dirs, s, b, i, j, li, inv_mass[i, b], inv_mass[j, b])
         elif sy.uniform:
             # every lane has the same coefficients: load them once, not once a lane
             # (the sweeps are bound by loads and stores)
-            sm, g, ia, ie = soft_mass[s, 0], gamma[s, 0], inv_mass[a, 0], inv_mass[e, 0]
+            sm, g, ia, ie = soft_mass[s, 0], gamma[s, 0], inv_mass[i, 0], inv_mass[j, 0]
             for b in range(B):
-                _soft_impulse(vel, dirs, bias, impulse, s, b, a, e, sm, g, ia, ie)
+                _soft_impulse(vel, dirs, bias, impulse, s, b, i, j, sm, g, ia, ie)
         else:
             for b in range(B):
-                _soft_impulse(vel, dirs, bias, impulse, s, b, a, e, soft_mass[s, b], gamma[s, b],
-                              inv_mass[a, b], inv_mass[e, b])
+                _soft_impulse(vel, dirs, bias, impulse, s, b, i, j, soft_mass[s, b], gamma[s, b],
+                              inv_mass[i, b], inv_mass[j, b])
+
+
+@njit(cache=True, inline="always")
+def _actuate(sy, gait, rest, channel, step):
+    """The motor channels at control step ``step`` (gait, noise, clamp), then the muscles'
+    rest lengths from them."""
+    B = rest.shape[1]
+    M, K = sy.act_channel.shape
+    C = gait.offset.shape[0]
+    active = 1.0 if step >= sy.actuation_step else 0.0
+    phase_t = sy.omega * (step - sy.actuation_step) * sy.dt
+    s_t = np.sin(phase_t) * active
+    c_t = np.cos(phase_t) * active
+    base = np.uint64(step) * np.uint64(C)
+    for c in range(C):
+        counter = base + np.uint64(c)
+        for b in range(B):
+            value = (gait.offset[c, b]
+                     + gait.amp[c, b] * (s_t * gait.cos[c, b] + c_t * gait.sin[c, b])
+                     + gait.noise_std[b] * _unit_normal(gait.noise_key[b], counter))
+            channel[c, b] = min(max(value, sy.ch_lo), sy.ch_hi)
+    for m in range(M):
+        s = sy.act_spring[m]
+        for b in range(B):
+            rest[s, b] = sy.act_rest0[m, b]
+        for k in range(K):
+            c = sy.act_channel[m, k]
+            for b in range(B):
+                rest[s, b] += sy.act_gain[m, k, b] * channel[c, b]
+
+
+@njit(cache=True, inline="always")
+def _external_forces(vel, sy, h_real, has_drag):
+    """Gravity, then drag towards the ground frame, over one substep."""
+    D = len(vel)
+    N, B = vel[0].shape
+    vup = vel[D - 1]
+    for n in range(N):
+        for b in range(B):
+            vup[n, b] -= h_real * sy.gravity[b]
+    if has_drag:
+        for d in range(D):
+            vd = vel[d]
+            for n in range(N):
+                for b in range(B):
+                    vd[n, b] *= sy.drag[n, b]
+
+
+@njit(cache=True, inline="always")
+def _target_contacts(pos, vel, sy, h, inv_h, target_vn, friction, acc_n, acc_t):
+    """The floor contacts' target normal speeds and friction coefficients for this substep.
+
+    Speculative contacts: every particle may approach the floor by at most its
+    gap this substep, so none sinks and none hops off and back on (resting
+    contact without chatter).  One that reaches the floor this substep faster
+    than the bounce speed bounces with the restitution.  The targets use the
+    velocities *before* the springs' warm start, which would make heavily
+    loaded resting contacts look like impacts.
+    """
+    real = acc_n.dtype.type
+    up = len(pos) - 1
+    N, B = pos[0].shape
+    radius = sy.radius
+    for n in range(N):
+        for b in range(B):
+            gap = pos[up][n, b] - radius[n, b]
+            vn = vel[up][n, b]
+            bounces = (gap + h * vn <= 0.0) & (vn < -sy.bounce_speed)
+            target_vn[n, b] = -sy.restitution * vn if bounces else -gap * inv_h
+            speed2 = real(0.0)
+            for d in range(up):
+                speed2 += vel[d][n, b] * vel[d][n, b]
+            sliding = speed2 > sy.sliding_speed * sy.sliding_speed
+            friction[n, b] = sy.mu[n, b] * real(0.5 if sliding else 1.0)
+            acc_n[n, b] = 0.0
+            for d in range(up):
+                acc_t[d, n, b] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _prepare_springs(pos, vel, rest, impulse, sy, dirs, bias):
+    """Every spring's direction and soft bias from the positions, then its warm start
+    (last substep's impulse applied again)."""
+    S, B = impulse.shape
+    inv_mass, bias_coef = sy.inv_mass, sy.bias_coef
+    for s in range(S):
+        i, j = _particles(sy, s)
+        if sy.uniform:
+            bc = bias_coef[s, 0]
+            for b in range(B):
+                _geometry(pos, rest, dirs, bias, s, b, i, j, bc)
+        else:
+            for b in range(B):
+                _geometry(pos, rest, dirs, bias, s, b, i, j, bias_coef[s, b])
+        # warm start, in a loop of its own: it writes velocities, which
+        # the loop above would otherwise have to check against positions
+        if sy.uniform:
+            inv_i, inv_j = inv_mass[i, 0], inv_mass[j, 0]
+            for b in range(B):
+                _apply_impulse(vel, dirs, s, b, i, j, impulse[s, b], inv_i, inv_j)
+        else:
+            for b in range(B):
+                _apply_impulse(vel, dirs, s, b, i, j, impulse[s, b], inv_mass[i, b], inv_mass[j, b])
+
+
+@njit(cache=True, inline="always")
+def _integrate(pos, vel, radius, h):
+    """Symplectic Euler, then sunk particles put back on the floor."""
+    D = len(pos)
+    N, B = pos[0].shape
+    for d in range(D):
+        pd = pos[d]
+        vd = vel[d]
+        for n in range(N):
+            for b in range(B):
+                pd[n, b] += h * vd[n, b]
+    pup = pos[D - 1]
+    for n in range(N):
+        for b in range(B):
+            pup[n, b] = max(pup[n, b], radius[n, b])
+
+
+@njit(cache=True, inline="always")
+def _track_angle(pos, sy, angle, heading):
+    """Unwrap the body angle: the heading is ``track_nodes[0]`` minus the centre (the mean of
+    ``track_nodes``) in the (axis 0, up) plane."""
+    up = len(pos) - 1
+    B = pos[0].shape[1]
+    T = sy.track_nodes.shape[0]
+    hn = sy.track_nodes[0]
+    for b in range(B):
+        cx = 0.0
+        cy = 0.0
+        for t in range(T):
+            cx += pos[0][sy.track_nodes[t], b]
+            cy += pos[up][sy.track_nodes[t], b]
+        hx = pos[0][hn, b] - cx / T
+        hy = pos[up][hn, b] - cy / T
+        px = heading[0, b]
+        py = heading[1, b]
+        # signed angle between the previous and the new heading
+        angle[b] += np.arctan2(px * hy - py * hx, px * hx + py * hy)
+        heading[0, b] = hx
+        heading[1, b] = hy
 
 
 @njit(**_JIT)
@@ -303,15 +447,10 @@ def simulate(sy, gait, state, step0, n_steps):
         identical to one call.
     """
     pos, vel, rest, impulse = state.pos, state.vel, state.rest, state.impulse
-    inv_mass, radius = sy.inv_mass, sy.radius
-    bias_coef = sy.bias_coef
     D = len(pos)
-    up = D - 1
     N, B = pos[0].shape
     S = sy.spring_a.shape[0]
-    M, K = sy.act_channel.shape
     C = gait.offset.shape[0]
-    T = sy.track_nodes.shape[0]
     h = sy.dt / sy.substeps
     inv_h = 1.0 / h
     real = impulse.dtype.type      # the solver's precision (see the module docstring)
@@ -330,127 +469,26 @@ def simulate(sy, gait, state, step0, n_steps):
     acc_t = np.zeros((D, N, B), impulse.dtype)
 
     for step in range(step0, step0 + n_steps):
-        # --- actuation: channel values, then muscle rest lengths ------------
-        active = 1.0 if step >= sy.actuation_step else 0.0
-        phase_t = sy.omega * (step - sy.actuation_step) * sy.dt
-        s_t = np.sin(phase_t) * active
-        c_t = np.cos(phase_t) * active
-        base = np.uint64(step) * np.uint64(C)
-        for c in range(C):
-            counter = base + np.uint64(c)
-            for b in range(B):
-                value = (gait.offset[c, b]
-                         + gait.amp[c, b] * (s_t * gait.cos[c, b] + c_t * gait.sin[c, b])
-                         + gait.noise_std[b] * _unit_normal(gait.noise_key[b], counter))
-                channel[c, b] = min(max(value, sy.ch_lo), sy.ch_hi)
-        for m in range(M):
-            s = sy.act_spring[m]
-            for b in range(B):
-                rest[s, b] = sy.act_rest0[m, b]
-            for j in range(K):
-                c = sy.act_channel[m, j]
-                for b in range(B):
-                    rest[s, b] += sy.act_gain[m, j, b] * channel[c, b]
-
+        _actuate(sy, gait, rest, channel, step)
         for _ in range(sy.substeps):
-            # --- external forces: gravity, then drag towards the ground frame
-            vup = vel[up]
-            for n in range(N):
-                for b in range(B):
-                    vup[n, b] -= h_real * sy.gravity[b]
-            if has_drag:
-                for d in range(D):
-                    vd = vel[d]
-                    for n in range(N):
-                        for b in range(B):
-                            vd[n, b] *= sy.drag[n, b]
-
-            # --- floor contacts ----------------------------------------------
-            # Speculative contacts: every particle may approach the floor by
-            # at most its gap this substep, so none sinks and none hops off and
-            # back on (resting contact without chatter).  One that reaches the
-            # floor this substep faster than the bounce speed bounces with the
-            # restitution.  The targets use the velocities *before* the
-            # springs' warm start, which would make heavily loaded resting
-            # contacts look like impacts.
-            for n in range(N):
-                for b in range(B):
-                    gap = pos[up][n, b] - radius[n, b]
-                    vn = vel[up][n, b]
-                    bounces = (gap + h * vn <= 0.0) & (vn < -sy.bounce_speed)
-                    target_vn[n, b] = -sy.restitution * vn if bounces else -gap * inv_h
-                    speed2 = real(0.0)
-                    for d in range(up):
-                        speed2 += vel[d][n, b] * vel[d][n, b]
-                    sliding = speed2 > sy.sliding_speed * sy.sliding_speed
-                    friction[n, b] = sy.mu[n, b] * real(0.5 if sliding else 1.0)
-                    acc_n[n, b] = 0.0
-                    for d in range(up):
-                        acc_t[d, n, b] = 0.0
-
-            # --- spring geometry, bias and warm start ------------------------
-            for s in range(S):
-                a, e = _particles(sy, s)
-                if sy.uniform:
-                    bc = bias_coef[s, 0]
-                    for b in range(B):
-                        _geometry(pos, rest, dirs, bias, s, b, a, e, bc)
-                else:
-                    for b in range(B):
-                        _geometry(pos, rest, dirs, bias, s, b, a, e, bias_coef[s, b])
-                # warm start, in a loop of its own: it writes velocities, which
-                # the loop above would otherwise have to check against positions
-                if sy.uniform:
-                    ia, ie = inv_mass[a, 0], inv_mass[e, 0]
-                    for b in range(B):
-                        _apply_impulse(vel, dirs, s, b, a, e, impulse[s, b], ia, ie)
-                else:
-                    for b in range(B):
-                        _apply_impulse(vel, dirs, s, b, a, e, impulse[s, b], inv_mass[a, b], inv_mass[e, b])
-
-            # --- sequential impulses (Gauss-Seidel) --------------------------
-            # contacts first, springs last: the last word goes to the springs,
-            # which keeps rigid springs within ~2 % through tentacle impacts
+            _external_forces(vel, sy, h_real, has_drag)
+            _target_contacts(pos, vel, sy, h, inv_h, target_vn, friction, acc_n, acc_t)
+            _prepare_springs(pos, vel, rest, impulse, sy, dirs, bias)
+            # sequential impulses (Gauss-Seidel): contacts first, springs last: the
+            # last word goes to the springs, which keeps rigid springs within ~2 %
+            # through tentacle impacts
             for _it in range(sy.iterations):
                 _solve_contacts(vel, sy, target_vn, friction, acc_n, acc_t)
                 _solve_springs(vel, sy, dirs, bias, impulse, False)
-
-            # --- symplectic Euler, then put sunk particles back on the floor -
-            for d in range(D):
-                pd = pos[d]
-                vd = vel[d]
-                for n in range(N):
-                    for b in range(B):
-                        pd[n, b] += h * vd[n, b]
-            pup = pos[up]
-            for n in range(N):
-                for b in range(B):
-                    pup[n, b] = max(pup[n, b], radius[n, b])
-
-            # --- relax: rigid links without their position bias --------------
-            # The bias that corrected a rigid link's length error is a velocity
-            # with no physical cause; solving the links again as pure velocity
-            # constraints after the position update takes it out (Box2D v3).
-            # Elastic springs keep their soft bias: it is their force.
-            # Contacts keep this substep's targets: re-targeting them on the new
-            # gap would brake a particle before the substep in which it bounces.
+            _integrate(pos, vel, sy.radius, h)
+            # relax: rigid links without their position bias.  The bias that
+            # corrected a rigid link's length error is a velocity with no physical
+            # cause; solving the links again as pure velocity constraints after the
+            # position update takes it out (Box2D v3).  Elastic springs keep their
+            # soft bias: it is their force.  Contacts keep this substep's targets:
+            # re-targeting them on the new gap would brake a particle before the
+            # substep in which it bounces.
             for _it in range(sy.relax_iterations):
                 _solve_contacts(vel, sy, target_vn, friction, acc_n, acc_t)
                 _solve_springs(vel, sy, dirs, bias, impulse, True)
-
-        # --- tracking: unwrapped body angle ---------------------------------
-        hn = sy.track_nodes[0]
-        for b in range(B):
-            cx = 0.0
-            cy = 0.0
-            for i in range(T):
-                cx += pos[0][sy.track_nodes[i], b]
-                cy += pos[up][sy.track_nodes[i], b]
-            hx = pos[0][hn, b] - cx / T
-            hy = pos[up][hn, b] - cy / T
-            px = state.heading[0, b]
-            py = state.heading[1, b]
-            # signed angle between the previous and the new heading
-            state.angle[b] += np.arctan2(px * hy - py * hx, px * hx + py * hy)
-            state.heading[0, b] = hx
-            state.heading[1, b] = hy
+        _track_angle(pos, sy, state.angle, state.heading)
