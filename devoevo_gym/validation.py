@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from devoevo_gym.envs.starfish import make_world, run_gaits
+from devoevo_gym.robots.starfish import make_world, run_gaits
 from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import Solver
 from devoevo_gym.robots import starfish as sf
@@ -143,7 +143,7 @@ VOXEL_CONVERGENCE = {"adult": Morphology(), "mass 0.25": Morphology(mass=0.25), 
 
 def random_voxel_gaits(solver, morphology, encoding: str, n: int, seed: int = 0) -> dict:
     """Distance (body lengths), revolutions and rolling of ``n`` random voxel genotypes."""
-    from devoevo_gym.envs.voxel import make_world as voxel_world, run_voxel_gaits
+    from devoevo_gym.robots.voxel import make_world as voxel_world, run_voxel_gaits
     from devoevo_gym.robots import voxel as vx
 
     genes = vx.decode(np.random.default_rng(seed).random((n, vx.n_genes(encoding))), encoding)

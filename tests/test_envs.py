@@ -8,7 +8,7 @@ from gymnasium.utils.env_checker import check_env
 import devoevo_gym  # noqa: F401  (registers the ids)
 from devoevo_gym import Morphology
 from devoevo_gym.envs import StarfishGaitVectorEnv, StarfishVectorEnv
-from devoevo_gym.envs.starfish import OBS_SIZE, make_world, run_gaits
+from devoevo_gym.robots.starfish import OBS_SIZE, make_world, run_gaits
 from devoevo_gym.robots import starfish as sf
 
 GAIT, CLOSED = "DevoEvo/StarfishGait-v0", "DevoEvo/Starfish-v0"

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from devoevo_gym.envs.starfish import make_world, run_gaits
+from devoevo_gym.robots.starfish import make_world, run_gaits
 from devoevo_gym.morphology import Morphology
 from devoevo_gym.robots import starfish as sf
 from tests.conftest import particle_body, particle_world

@@ -81,7 +81,7 @@ def test_motor_noise_shakes_light_robots_no_further_than_the_reference():
 
 
 def test_envs_warn_outside_the_validated_range():
-    from devoevo_gym.envs.starfish import make_world
+    from devoevo_gym.robots.starfish import make_world
 
     with pytest.warns(UserWarning, match="mass below 0.0625 lies outside the range"):
         make_world([v.GRID["muscle 0.25"]], [0])

@@ -58,7 +58,7 @@ import gymnasium as gym  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import devoevo_gym  # noqa: E402,F401
-from devoevo_gym.envs.voxel import GROWTH_STEPS, SETTLE_STEPS, make_world, run_voxel_gaits  # noqa: E402
+from devoevo_gym.robots.voxel import GROWTH_STEPS, SETTLE_STEPS, make_world, run_voxel_gaits  # noqa: E402
 
 
 def genotype(size_gene=0.5, phase_gene=0.5, encoding="evo"):
@@ -131,7 +131,7 @@ def test_scale_limits():
 def test_voxels_grow_from_nominal_to_their_size_in_the_first_quarter_second():
     """VXS_Voxel.cpp, "Prenatal linear development": a voxel starts at nominal size and reaches
     its genetic size linearly at half the 0.5 s settling time."""
-    from devoevo_gym.envs.voxel import grow_and_settle
+    from devoevo_gym.robots.voxel import grow_and_settle
 
     assert voxel.prenatal_sizes([1.75, 0.25], 0.0).tolist() == [1.0, 1.0]
     assert voxel.prenatal_sizes([1.75, 0.25], 0.125).tolist() == [1.375, 0.625]
@@ -190,7 +190,7 @@ def test_size_genes_are_mirror_symmetric_about_the_direction_of_travel():
 def test_a_robot_with_mirrored_phases_moves_symmetrically_about_its_direction_of_travel():
     """Its sizes mirrored about the x-z plane (which holds the direction of travel, x), and
     its phases too: the lattice settles and starts to move as its own mirror image."""
-    from devoevo_gym.envs.voxel import grow_and_settle
+    from devoevo_gym.robots.voxel import grow_and_settle
 
     rng = np.random.default_rng(5)
     his_phases = rng.random((4, 4, 3))
@@ -301,7 +301,8 @@ def test_global_damping_slows_a_free_lattice_exponentially():
 
 # --- the closed-loop environment ---------------------------------------------------------
 
-from devoevo_gym.envs.voxel import VOXEL_OBS_SIZE, VoxelVectorEnv  # noqa: E402
+from devoevo_gym.envs.voxel import VoxelVectorEnv  # noqa: E402
+from devoevo_gym.robots.voxel import OBS_SIZE as VOXEL_OBS_SIZE  # noqa: E402
 
 CLOSED = "DevoEvo/Voxel-v0"
 
@@ -415,7 +416,7 @@ def test_converged_means_the_voxel_robots_own_setting_everywhere(tmp_path):
 
     from agents import records
     from agents.runner import RunConfig, run_evolution
-    from devoevo_gym.envs.voxel import N_VOXELS
+    from devoevo_gym.robots.voxel import N_VOXELS
     from devoevo_gym.physics import Solver
 
     own = voxel.CONVERGED_SOLVER
