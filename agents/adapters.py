@@ -53,24 +53,18 @@ class AskTellAdapter(HistoryReplay, Optimizer):
     def evaluations_per_generation(self) -> int:
         return self.population
 
-    def ask(self) -> np.ndarray:
+    def _ask(self) -> np.ndarray:
         self._pending = [self._inner.ask() for _ in range(self.population)]
         genotypes = np.stack([_candidate_array(c) for c in self._pending])
         if genotypes.shape[1] != self.dim:
             raise ValueError(f"the wrapped optimiser returned {genotypes.shape[1]} genes, expected {self.dim}")
-        self.member_ids = self._new_ids(self.population)
-        self.parent_ids = np.full(self.population, -1, dtype=np.int64)
-        return np.clip(genotypes, 0.0, 1.0)
+        return np.clip(genotypes, 0.0, 1.0)      # new members without parents (the template's default)
 
-    def tell(self, genotypes, fitness) -> None:
-        genotypes, fitness = self._check_tell(genotypes, fitness)
-        if self._pending is None or len(genotypes) != len(self._pending):
-            raise ValueError("tell: pass back the genotypes of the last ask()")
+    def _tell(self, genotypes, fitness) -> None:
         for candidate, f in zip(self._pending, fitness):
             self._inner.tell(candidate, float(-f))
         self._record(fitness)
         self._pending = None
-        self._update_best(genotypes, fitness)
 
     def state_dict(self) -> dict:
         state = super().state_dict()

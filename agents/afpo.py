@@ -136,7 +136,7 @@ class AFPO(Optimizer):
         self.reevaluate = bool(reevaluate)
         # the survivors (None before the first tell)
         self.genotypes = self.rates = self.ages = self.ids = self.parents = self.fitness = None
-        self._asked = None
+        self._pool = None            # the last ask's pool and its number of survivors
 
     @classmethod
     def parse_population(cls, text) -> dict:
@@ -175,7 +175,7 @@ class AFPO(Optimizer):
             child[genes] = np.clip(child[genes] + self.rng.normal(0.0, self.sigma, len(genes)), 0.0, 1.0)
         return child, child_rates
 
-    def ask(self) -> np.ndarray:
+    def _ask(self) -> np.ndarray:
         if self.genotypes is None:
             g, r = self._random(self.population)
             pool = dict(genotypes=g, rates=r, ages=np.zeros(self.population, np.int64),
@@ -191,26 +191,20 @@ class AFPO(Optimizer):
                         ids=np.concatenate([self.ids, self._new_ids(n + 1)]),
                         parents=np.concatenate([self.ids, self.ids, [-1]]))
             survivors = n
-        self._asked = (pool, survivors)
+        self._pool = (pool, survivors)
         evaluate = slice(0, None) if self.reevaluate or survivors == 0 else slice(survivors, None)
         self.member_ids, self.parent_ids = pool["ids"][evaluate], pool["parents"][evaluate]
-        return pool["genotypes"][evaluate].copy()
+        return pool["genotypes"][evaluate]
 
-    def tell(self, genotypes, fitness) -> None:
-        genotypes, fitness = self._check_tell(genotypes, fitness)
-        if self._asked is None:
-            raise ValueError("tell: pass back the genotypes of the last ask()")
-        pool, survivors = self._asked
+    def _tell(self, genotypes, fitness) -> None:
+        pool, survivors = self._pool
         if not self.reevaluate and survivors:
-            fitness = np.concatenate([self.fitness, fitness])
-        if len(fitness) != len(pool["ids"]):
-            raise ValueError("tell: pass back the genotypes of the last ask()")
+            fitness = np.concatenate([self.fitness, fitness])     # survivors keep the fitness they were told
         keep = pareto_select(fitness, pool["ages"], pool["ids"], self.population, self.rng)
         self.genotypes, self.rates = pool["genotypes"][keep], pool["rates"][keep]
         self.ages = pool["ages"][keep] + 1
         self.ids, self.parents, self.fitness = pool["ids"][keep], pool["parents"][keep], fitness[keep]
-        self._asked = None
-        self._update_best(pool["genotypes"], fitness, pool["ids"])
+        self._pool = None
 
     def state_dict(self) -> dict:
         state = super().state_dict()
@@ -226,4 +220,4 @@ class AFPO(Optimizer):
                             ("parents", np.int64), ("fitness", float)):
             value = state[name]
             setattr(self, name, None if value is None else np.asarray(value, dtype=dtype))
-        self._asked = None
+        self._pool = None

@@ -21,6 +21,21 @@ An optimiser also owns the meaning of the command line's ``--population``:
 the class method :meth:`Optimizer.parse_population` turns that text into
 constructor arguments, or refuses it with a ``ValueError``; and
 ``evaluations_per_generation`` says what a generation costs.
+
+Writing one (as evosax's ``algorithms/base.py``): ``ask`` and ``tell`` are
+fixed template methods that check, store and track the best; an optimiser
+implements only
+
+* ``_ask() -> (n, dim) array``: sample a generation.  It may set
+  ``member_ids``/``parent_ids`` (with :meth:`Optimizer._new_ids`); if it
+  leaves them, every genotype is a new member without a parent.
+* ``_tell(genotypes, fitness)``: update on the told generation, already
+  checked: ``(n, dim)`` float64 genotypes of the shape last asked, ``(n,)``
+  finite float64 fitness.  ``best`` is updated after it returns.
+
+A subclass that overrides ``ask`` and ``tell`` whole (the protocol of
+devoevo-gym 0.3) still works; it then checks and calls :meth:`Optimizer._update_best`
+itself, as it did.
 """
 
 from __future__ import annotations
@@ -45,8 +60,8 @@ class Optimizer(abc.ABC):
     :param dim: number of genes.
     :param seed: seed of the optimiser's own RNG.
 
-    Subclasses number their members with :meth:`_new_ids` (the counter is
-    checkpointed here) and call :meth:`_update_best` at the end of ``tell``.
+    Subclasses implement :meth:`_ask` and :meth:`_tell`; they number their
+    members with :meth:`_new_ids` (the counter is checkpointed here).
     """
 
     name = "optimizer"
@@ -66,16 +81,69 @@ class Optimizer(abc.ABC):
         self.parent_ids = np.zeros(0, dtype=np.int64)
         self.next_id = 0
         self._best: Best | None = None
+        self._last_ask: np.ndarray | None = None      # the genotypes of the ask not told yet
 
-    # --- the protocol -----------------------------------------------------------
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        # the protocol of 0.3: ask and tell overridden whole, no _ask/_tell
+        for public, private in (("ask", "_ask"), ("tell", "_tell")):
+            if getattr(cls, public) is not getattr(Optimizer, public) and \
+                    getattr(getattr(cls, private), "__isabstractmethod__", False):
+                setattr(cls, private, _overridden(public))
 
-    @abc.abstractmethod
+    # --- the protocol: fixed template methods ------------------------------------
+
     def ask(self) -> np.ndarray:
-        """The genotypes to evaluate, shape (n, dim), values in [0, 1]."""
+        """The genotypes to evaluate, shape (n, dim), values in [0, 1] (those of :meth:`_ask`, checked).
+
+        :raises ValueError: if :meth:`_ask` returned another shape, non-finite genes, or
+            ``member_ids``/``parent_ids`` of another length.
+        """
+        members = self.member_ids
+        genotypes = np.array(self._ask(), dtype=np.float64)
+        who = f"{type(self).__name__}._ask"
+        if genotypes.ndim != 2 or genotypes.shape[1] != self.dim or len(genotypes) == 0:
+            raise ValueError(f"{who} returned genotypes of shape {genotypes.shape}, expected (n, {self.dim}) "
+                             f"with n >= 1")
+        if not np.isfinite(genotypes).all():
+            raise ValueError(f"{who} returned non-finite genes (NaN or inf)")
+        n = len(genotypes)
+        if self.member_ids is members:      # _ask numbered no one: new members without parents
+            self.member_ids = self._new_ids(n)
+            self.parent_ids = np.full(n, -1, dtype=np.int64)
+        if len(self.member_ids) != n or len(self.parent_ids) != n:
+            raise ValueError(f"{who} returned {n} genotypes but set {len(self.member_ids)} member_ids and "
+                             f"{len(self.parent_ids)} parent_ids")
+        self._last_ask = genotypes
+        return genotypes.copy()
+
+    def tell(self, genotypes: np.ndarray, fitness: np.ndarray) -> None:
+        """Report the fitness (higher is better) of the genotypes just asked.
+
+        :raises ValueError: if nothing is asked, the genotypes are not of the last ask's
+            shape, or the fitness is not one finite number per genotype.
+        """
+        genotypes, fitness = self._check_tell(genotypes, fitness)
+        if self._last_ask is None:
+            raise ValueError("tell: nothing to tell: call ask() first (each ask is told once)")
+        if genotypes.shape != self._last_ask.shape:
+            raise ValueError(f"tell: pass back the genotypes of the last ask() (shape {self._last_ask.shape}), "
+                             f"got shape {genotypes.shape}")
+        self._tell(genotypes, fitness)
+        self._last_ask = None
+        self._update_best(genotypes, fitness)
+
+    # --- what an optimiser implements ----------------------------------------------
 
     @abc.abstractmethod
-    def tell(self, genotypes: np.ndarray, fitness: np.ndarray) -> None:
-        """Report the fitness (higher is better) of the genotypes just asked."""
+    def _ask(self) -> np.ndarray:
+        """Sample a generation: an (n, dim) array in [0, 1].  May set ``member_ids`` and
+        ``parent_ids`` (default: new members without parents)."""
+
+    @abc.abstractmethod
+    def _tell(self, genotypes: np.ndarray, fitness: np.ndarray) -> None:
+        """Update on the last ask's ``genotypes`` ((n, dim) float64) and their ``fitness``
+        ((n,) float64, finite), both checked by :meth:`tell`."""
 
     def stop(self) -> dict:
         """The termination conditions that hold, as ``{name: value}`` (pycma's ``stop()``);
@@ -125,6 +193,7 @@ class Optimizer(abc.ABC):
         self.rng.bit_generator.state = state["rng"]
         self.member_ids = np.asarray(state["member_ids"], dtype=np.int64)
         self.parent_ids = np.asarray(state["parent_ids"], dtype=np.int64)
+        self._last_ask = None
         if "next_id" in state:          # checkpoints of optimisers that replay their history may lack it
             self.next_id = int(state["next_id"])
         if "best" in state:             # absent from checkpoints written before it existed
@@ -152,15 +221,27 @@ class Optimizer(abc.ABC):
             self._best = Best(np.array(genotypes[i], dtype=np.float64), float(fitness[i]), member)
 
     def _check_tell(self, genotypes, fitness):
+        """``(genotypes, fitness)`` as float64 arrays, or a ValueError naming what is wrong."""
         genotypes = np.asarray(genotypes, dtype=np.float64)
         fitness = np.asarray(fitness, dtype=np.float64).reshape(-1)
         if genotypes.ndim != 2 or genotypes.shape[1] != self.dim:
             raise ValueError(f"tell: expected genotypes of shape (n, {self.dim}), got {genotypes.shape}")
         if len(fitness) != len(genotypes):
             raise ValueError(f"tell: {len(genotypes)} genotypes but {len(fitness)} fitness values")
-        if np.isnan(fitness).any():
-            raise ValueError("tell: fitness contains NaN")
+        bad = np.flatnonzero(~np.isfinite(fitness))
+        if len(bad):
+            value = "NaN" if np.isnan(fitness[bad[0]]) else f"{fitness[bad[0]]:g}"
+            raise ValueError(f"tell: fitness must be finite, got {value} for genotype {bad[0]} "
+                             f"({len(bad)} non-finite value{'s' if len(bad) > 1 else ''})")
         return genotypes, fitness
+
+
+def _overridden(public: str):
+    """Stands for ``_ask``/``_tell`` in a class that overrides ``ask``/``tell`` whole."""
+    def method(self, *args):
+        raise TypeError(f"{type(self).__name__} overrides {public}() whole; its _{public}() is not used")
+    method.__name__ = f"_{public}"
+    return method
 
 
 class HistoryReplay:
@@ -170,7 +251,7 @@ class HistoryReplay:
     ``state_dict`` stores the fitness told each generation; ``load_state_dict``
     builds a fresh inner optimiser (:meth:`_rebuild`) and replays the history
     through ``ask``/``tell``, which is exact whenever the inner optimiser is
-    deterministic given its seed.  Subclasses call :meth:`_record` in ``tell``.
+    deterministic given its seed.  Subclasses call :meth:`_record` in ``_tell``.
     Put it before :class:`Optimizer` among the bases.
     """
 

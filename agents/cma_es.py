@@ -77,7 +77,7 @@ class CMAES(HistoryReplay, Optimizer):
             options["popsize"] = self.popsize
         with self._global:
             self.es = cma.CMAEvolutionStrategy(self.x0, self.sigma0, options)
-        self._asked = None
+        self._solutions = None
 
     def _rebuild(self, state):
         self.x0, self.sigma0, self.popsize = state["x0"], state["sigma0"], state["popsize"]
@@ -96,25 +96,17 @@ class CMAES(HistoryReplay, Optimizer):
         with self._global:
             return dict(self.es.stop())
 
-    def ask(self) -> np.ndarray:
+    def _ask(self) -> np.ndarray:
         with self._global:
-            solutions = self.es.ask()
-        self._asked = solutions
-        genotypes = np.clip(np.asarray(solutions, dtype=np.float64), 0.0, 1.0)
-        n = len(genotypes)
-        self.member_ids = self._new_ids(n)
-        self.parent_ids = np.full(n, -1, dtype=np.int64)      # CMA-ES samples, it does not breed
-        return genotypes
+            self._solutions = self.es.ask()
+        # CMA-ES samples, it does not breed: new members without parents (the template's default)
+        return np.clip(np.asarray(self._solutions, dtype=np.float64), 0.0, 1.0)
 
-    def tell(self, genotypes, fitness) -> None:
-        genotypes, fitness = self._check_tell(genotypes, fitness)
-        if self._asked is None or len(genotypes) != len(self._asked):
-            raise ValueError("tell: pass back the genotypes of the last ask()")
+    def _tell(self, genotypes, fitness) -> None:
         with self._global:
-            self.es.tell(self._asked, (-fitness).tolist())
+            self.es.tell(self._solutions, (-fitness).tolist())     # pycma minimises, unclipped as it sampled
         self._record(fitness)
-        self._asked = None
-        self._update_best(genotypes, fitness)
+        self._solutions = None
 
     def state_dict(self) -> dict:
         state = super().state_dict()

@@ -54,7 +54,6 @@ class MuLambdaES(Optimizer):
         self.sigma = math.sqrt(variance)
         self.parents = None          # (mu, dim) genotypes, best first
         self.parent_member_ids = None
-        self._asked = None
 
     @classmethod
     def parse_population(cls, text) -> dict:
@@ -75,7 +74,7 @@ class MuLambdaES(Optimizer):
         child[genes] = mirror(child[genes] + self.rng.normal(0.0, self.sigma, self.mutated_genes))
         return child
 
-    def ask(self) -> np.ndarray:
+    def _ask(self) -> np.ndarray:
         if self.parents is None:
             genotypes = self.rng.random((self.population_size, self.dim))
             self.member_ids = self._new_ids(self.population_size)
@@ -86,19 +85,13 @@ class MuLambdaES(Optimizer):
             genotypes = np.concatenate([self.parents, children])
             self.member_ids = np.concatenate([self.parent_member_ids, self._new_ids(self.lam)])
             self.parent_ids = np.concatenate([self.parent_member_ids, self.parent_member_ids[which]])
-        self._asked = genotypes
-        return genotypes.copy()
+        return genotypes
 
-    def tell(self, genotypes, fitness) -> None:
-        genotypes, fitness = self._check_tell(genotypes, fitness)
-        if self._asked is None or genotypes.shape != self._asked.shape:
-            raise ValueError("tell: pass back the genotypes of the last ask()")
+    def _tell(self, genotypes, fitness) -> None:
         # best first; ties keep the earlier member (parents before children)
         order = np.argsort(-fitness, kind="stable")[: self.mu]
         self.parents = genotypes[order].copy()
         self.parent_member_ids = self.member_ids[order].copy()
-        self._asked = None
-        self._update_best(genotypes, fitness)
 
     def state_dict(self) -> dict:
         state = super().state_dict()
@@ -115,4 +108,3 @@ class MuLambdaES(Optimizer):
         self.parents = None if state["parents"] is None else np.asarray(state["parents"], dtype=np.float64)
         ids = state["parent_member_ids"]
         self.parent_member_ids = None if ids is None else np.asarray(ids, dtype=np.int64)
-        self._asked = None

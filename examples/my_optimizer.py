@@ -7,11 +7,14 @@ as a file or as a module importable from the working directory:
                    --generations 400 --seeds 1-5 --out runs/openai-es
     devoevo evolve --optimizer examples.my_optimizer:OpenAIES ...      # from the repository root
 
-The protocol (``agents.base.Optimizer``): ``ask() -> (n, dim)`` array in
-[0, 1], ``tell(genotypes, fitness)`` with fitness to **maximise**,
-``member_ids``/``parent_ids`` after ``ask`` (``_new_ids`` numbers members), and
-a JSON-serialisable ``state_dict``/``load_state_dict`` that includes the RNG
-state.  ``parse_population`` says what ``--population`` means for it.
+The protocol (``agents.base.Optimizer``): the base class's ``ask`` and ``tell``
+check shapes and fitness, keep ``best`` and call what you write:
+``_ask() -> (n, dim)`` array in [0, 1], and ``_tell(genotypes, fitness)`` with
+fitness to **maximise**; plus a JSON-serialisable ``state_dict``/``load_state_dict``
+that includes the RNG state.  Members are numbered for you (new ones, without
+parents); an optimiser that breeds sets ``member_ids``/``parent_ids`` in ``_ask``
+(``_new_ids`` numbers members).  ``parse_population`` says what ``--population``
+means for it.
 """
 
 import numpy as np
@@ -35,18 +38,14 @@ class OpenAIES(Optimizer):
             raise ValueError(f"OpenAIES takes --population as an even size N >= 2, got {text!r}")
         return {} if text is None else {"pairs": n // 2}
 
-    def ask(self):
+    def _ask(self):
         self.noise = self.rng.standard_normal((self.pairs, self.dim))
-        population = np.concatenate([self.mean + self.sigma * self.noise, self.mean - self.sigma * self.noise])
-        self.member_ids = self._new_ids(len(population))
-        self.parent_ids = np.full(len(population), -1, dtype=np.int64)
-        return mirror(population)
+        return mirror(np.concatenate([self.mean + self.sigma * self.noise, self.mean - self.sigma * self.noise]))
 
-    def tell(self, genotypes, fitness):
+    def _tell(self, genotypes, fitness):
         ranks = np.argsort(np.argsort(fitness)) / (len(fitness) - 1) - 0.5     # in [-0.5, 0.5]
         gradient = (ranks[: self.pairs] - ranks[self.pairs:]) @ self.noise / (self.pairs * self.sigma)
         self.mean = mirror(self.mean + self.learning_rate * gradient)
-        self._update_best(genotypes, fitness)
 
     def state_dict(self):
         return dict(super().state_dict(), mean=self.mean.tolist())

@@ -92,14 +92,14 @@ def test_mutation_as_kriegman_runs_it():
     assert opt.min_rate == 1 / 48 and opt.rate_sigma == pytest.approx(4 / 48) and opt.networks == [(0, 24), (24, 72)]
     first = opt.ask()
     # the first rates are already mutated: 1/48 + N(0, 4/48), clipped to [1/48, 1]
-    fresh = opt._asked[0]["rates"]
+    fresh = opt._pool[0]["rates"]
     at_floor = (fresh == 1 / 48).mean()
     assert 0.35 < at_floor < 0.65 and ((fresh >= 1 / 48) & (fresh <= 1)).all()
     opt.tell(first, np.arange(30.0))
     # every child mutates all its rates additively
     opt.rates[:] = 0.5
     opt.ask()
-    pool = opt._asked[0]
+    pool = opt._pool[0]
     steps = pool["rates"][30:60] - 0.5
     assert (steps != 0).all() and steps.std() == pytest.approx(4 / 48, rel=0.05) and abs(steps.mean()) < 0.005
     assert pool["rates"][60].shape == (48,) and (pool["rates"][60] >= 1 / 48).all()
@@ -109,7 +109,6 @@ def test_mutation_as_kriegman_runs_it():
     for _ in range(60):
         opt.rates[:] = 1.0                                  # every gene of a chosen network changes
         g = opt.ask()
-        opt._asked = None
         for clone in g[30:60]:
             s, p = (clone[:24] != 0.5).any(), (clone[24:] != 0.5).any()
             outcomes["both" if s and p else "sizes" if s else "phases" if p else "none"] += 1

@@ -195,6 +195,99 @@ def test_evaluations_per_generation_best_and_ids(index):
     assert opt.stop() == {} or isinstance(opt, CMAES)
 
 
+class _Uniform(Optimizer):
+    """The smallest optimiser of the template protocol: _ask and _tell only."""
+
+    def __init__(self, dim=3, seed=0, n=4, returns=None):
+        super().__init__(dim, seed)
+        self.n, self.returns, self.told = n, returns, []
+
+    def _ask(self):
+        return self.rng.random((self.n, self.dim)) if self.returns is None else self.returns
+
+    def _tell(self, genotypes, fitness):
+        self.told.append((genotypes, fitness))
+
+
+def test_the_template_checks_what_is_asked():
+    assert _Uniform().ask().shape == (4, 3)
+    for returns, message in ((np.zeros((4, 2)), r"shape \(4, 2\), expected \(n, 3\)"),
+                             (np.zeros(3), r"shape \(3,\)"), (np.zeros((0, 3)), "n >= 1"),
+                             (np.full((2, 3), np.nan), "non-finite genes")):
+        with pytest.raises(ValueError, match=message):
+            _Uniform(returns=returns).ask()
+
+
+@pytest.mark.parametrize("fitness, message", [
+    ([1.0, np.nan, 2.0, 3.0], "fitness must be finite, got NaN for genotype 1"),
+    ([1.0, 2.0, np.inf, -np.inf], "got inf for genotype 2 \\(2 non-finite values\\)"),
+    ([1.0, 2.0], "4 genotypes but 2 fitness values"),
+])
+def test_the_template_refuses_bad_fitness_before_the_optimiser_sees_it(fitness, message):
+    opt = _Uniform()
+    g = opt.ask()
+    with pytest.raises(ValueError, match=message):
+        opt.tell(g, fitness)
+    assert opt.told == [] and opt.best is None
+    opt.tell(g, np.arange(4.0))                            # the ask still stands
+    assert len(opt.told) == 1
+
+
+def test_the_template_refuses_tells_that_answer_no_ask():
+    opt = _Uniform()
+    with pytest.raises(ValueError, match="nothing to tell: call ask"):
+        opt.tell(np.zeros((4, 3)), np.zeros(4))
+    g = opt.ask()
+    with pytest.raises(ValueError, match=r"shape \(n, 3\), got \(4, 2\)"):
+        opt.tell(g[:, :2], np.zeros(4))
+    with pytest.raises(ValueError, match=r"genotypes of the last ask\(\) \(shape \(4, 3\)\), got shape \(3, 3\)"):
+        opt.tell(g[:3], np.zeros(3))
+    opt.tell(g, np.zeros(4))
+    with pytest.raises(ValueError, match="each ask is told once"):
+        opt.tell(g, np.zeros(4))
+
+
+def test_the_template_tracks_the_best_and_numbers_new_members():
+    opt = _Uniform()
+    g1 = opt.ask()
+    assert opt.member_ids.tolist() == [0, 1, 2, 3] and opt.parent_ids.tolist() == [-1] * 4
+    opt.tell(g1, [1.0, 5.0, 5.0, 2.0])
+    assert opt.best.fitness == 5.0 and opt.best.member == 1 and np.array_equal(opt.best.genotype, g1[1])
+    g2 = opt.ask()
+    assert opt.member_ids.tolist() == [4, 5, 6, 7]
+    opt.tell(g2, [5.0, 0.0, 0.0, 0.0])                       # a tie keeps the first
+    assert opt.best.member == 1
+    opt.tell(opt.ask(), [0.0, 0.0, 7.0, 0.0])
+    assert opt.best.fitness == 7.0 and opt.best.member == 10
+    g = opt.told[-1][0]
+    assert g.dtype == np.float64 and opt.best.genotype is not g   # a copy: the optimiser may reuse its arrays
+
+
+def test_an_optimizer_of_the_old_protocol_overriding_ask_and_tell_still_works():
+    class Old(Optimizer):
+        """ask and tell overridden whole, as before the template (0.3)."""
+
+        def ask(self):
+            self.member_ids, self.parent_ids = self._new_ids(2), np.full(2, -1)
+            return np.full((2, self.dim), 0.5)
+
+        def tell(self, genotypes, fitness):
+            genotypes, fitness = self._check_tell(genotypes, fitness)
+            self._update_best(genotypes, fitness)
+
+    opt = Old(dim=2)
+    opt.tell(opt.ask(), [1.0, 3.0])
+    assert opt.best.fitness == 3.0 and opt.best.member == 1
+    with pytest.raises(TypeError, match="overrides ask"):
+        opt._ask()
+
+    class Neither(Optimizer):
+        pass
+
+    with pytest.raises(TypeError, match="abstract"):
+        Neither(dim=2)
+
+
 def test_cma_stop_is_pycmas():
     es = CMAES(seed=4, popsize=6)
     for _ in range(200):
