@@ -25,6 +25,7 @@ from agents import experiment
 from agents.executors import COHORT_LANES
 from agents.records import RunFolderError
 from devoevo_gym.development import parse_generational
+from devoevo_gym.robots import starfish, voxel
 
 
 class _Parser(argparse.ArgumentParser):
@@ -167,7 +168,10 @@ def build_parser() -> argparse.ArgumentParser:
                              "directory) or path/to/file.py:Class")
     evolve.add_argument("--out", help="condition folder (a run folder seed_0001, seed_0002, ... per seed)")
     evolve.add_argument("--checkpoint-every", type=_positive_int, default=50)
-    evolve.add_argument("--episode-time", type=float, help="episode length in s (default 60, as the paper)")
+    evolve.add_argument("--episode-time", type=float,
+                        help=f"episode length in s, settling included (default: the env's, "
+                             f"{starfish.EPISODE_TIME:g} for the starfish as the paper, "
+                             f"{voxel.EPISODE_TIME:g} for the voxel robot as Kriegman et al.)")
     evolve.add_argument("--env", default=experiment.DEFAULT_ENV,
                         help="a gait env: DevoEvo/StarfishGait-v0, DevoEvo/VoxelGait-v0, or module:ID / "
                              "path/to/file.py:ID for one that module registers")

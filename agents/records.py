@@ -3,7 +3,8 @@
 One folder per run (one seed of one condition)::
 
     seed_0001/
-      _config.json        the run's full config and the package version
+      _config.json        the run's full config, the package version and the folder's
+                          format_version (older formats: agents.migrations)
       _checkpoint.json    last checkpointed generation, optimiser state, record files
       _log.jsonl          timings (wall clock lives here, never in the records)
       _progress.json      latest generation and best fitness, for progress bars
@@ -88,8 +89,24 @@ def read_json(path: Path, what: str):
         raise RunFolderError(f"{path}: the {what} is corrupt ({exc}); delete the run folder to start it over") from None
 
 
+CHUNK_GLOB = "gen-*.parquet"      # the record files of a run folder (chunk_name's)
+
+
 def chunk_name(first: int, last: int) -> str:
+    """The name of the record file of generations ``first``..``last``: ``gen-000001-000050.parquet``."""
     return f"gen-{first:06d}-{last:06d}.parquet"
+
+
+def parse_chunk_name(name: str) -> tuple[int, int]:
+    """``(first, last)`` from a name :func:`chunk_name` made, or a ValueError for any other name."""
+    parts = str(name).removeprefix("gen-").removesuffix(".parquet").split("-")
+    try:
+        first, last = (int(p) for p in parts)
+    except ValueError:
+        first = last = None
+    if first is None or first < 1 or last < first or chunk_name(first, last) != name:
+        raise ValueError(f"{name!r} is not a record file name such as {chunk_name(1, 50)}")
+    return first, last
 
 
 def write_table_atomic(path: Path, rows: dict) -> None:
@@ -144,7 +161,7 @@ def load_records(*paths, adult_reevaluation: bool = False) -> "pandas.DataFrame"
         if adult_reevaluation:
             files = sorted(p.rglob(ADULT_REEVALUATION))
         else:
-            files = sorted(f for f in p.rglob("gen-*.parquet") if not f.name.startswith((".", "_")))
+            files = sorted(f for f in p.rglob(CHUNK_GLOB) if not f.name.startswith((".", "_")))
         if not files:
             raise FileNotFoundError(f"no records under {p}")
         tables = []

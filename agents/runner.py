@@ -32,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 
 import devoevo_gym
-from agents import records
+from agents import migrations, records
 from agents.base import Optimizer
 from agents.plugins import load_attribute, resolve_env_id
 from devoevo_gym.development import EPISODE_KWARGS, parse_schedule
@@ -140,8 +140,11 @@ class RunConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "RunConfig":
+        """The config of :meth:`to_dict`'s dict, or of the ``run`` section of a folder's config
+        (read it with :func:`agents.migrations.read_config`, which upgrades older formats; a bare
+        format-0 section gets the defaults of its time, :data:`~agents.migrations.FORMAT_0_RUN_DEFAULTS`)."""
         names = {f.name for f in dataclasses.fields(cls)}
-        data = {"solver": "paper", **data}        # configs from before the solver setting ran the paper's
+        data = {**migrations.FORMAT_0_RUN_DEFAULTS, **data}
         return cls(**{k: v for k, v in data.items() if k in names})
 
     def make_optimizer(self, dim: int) -> Optimizer:
@@ -377,7 +380,7 @@ def run_state(run_dir) -> dict:
     """What a run folder holds: generation reached, total, whether it is done (all its
     generations, or stopped early by its optimiser: ``stopped`` holds the conditions)."""
     run_dir = Path(run_dir)
-    config = records.read_json(run_dir / records.CONFIG, "config") if (run_dir / records.CONFIG).exists() else None
+    config = migrations.read_config(run_dir)[0] if (run_dir / records.CONFIG).exists() else None
     checkpoint = (records.read_json(run_dir / records.CHECKPOINT, "checkpoint")
                   if (run_dir / records.CHECKPOINT).exists() else None)
     progress = (records.read_json(run_dir / records.PROGRESS, "progress file")
@@ -394,7 +397,8 @@ def run_state(run_dir) -> dict:
 
 def _config_document(config: RunConfig) -> dict:
     # the solver spelled out: a preset's settings may change between versions (as "converged" did)
-    return {"run": config.to_dict(), "solver_settings": robot_of(config.env_id).solver(config.solver).settings,
+    return {"format_version": migrations.FORMAT_VERSION, "run": config.to_dict(),
+            "solver_settings": robot_of(config.env_id).solver(config.solver).settings,
             "devoevo_gym_version": devoevo_gym.__version__}
 
 
@@ -402,32 +406,20 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
     """Check the folder, write or compare the config, load the checkpoint and drop stale records."""
     config_path = run_dir / records.CONFIG
     if config_path.exists():
-        stored = records.read_json(config_path, "config")
-        if not isinstance(stored, dict) or not isinstance(stored.get("run"), dict):
-            raise records.RunFolderError(f"{config_path}: not a devoevo run config")
-        if "solver" not in stored["run"]:
-            # folders from before the solver was a setting were simulated with the paper's, and
-            # their mass:/stiffness:/gravity: schedules developed linearly, not along s^3 / s^2
-            if str(stored["run"].get("schedule", "")).split(":")[0] in ("mass", "stiffness", "gravity"):
-                raise records.RunFolderError(
-                    f"{run_dir} was made when {stored['run']['schedule']!r} developed linearly; it now follows "
-                    f"the paper's path (mass and gravity s^3, stiffness s^2): start a new folder, or give "
-                    f"linear-{stored['run']['schedule']} for the old path")
-            stored["run"] = {"solver": "paper", **stored["run"]}
+        stored, migrated = migrations.read_config(run_dir)      # any older format, as today's
+        older = (f" (the folder is of an older format, read as today's by {', '.join(migrated)}: "
+                 f"see agents.migrations)" if migrated else "")
         settings, recorded = robot_of(config.env_id).solver(config.solver).settings, stored.get("solver_settings")
-        if recorded is None and stored["run"]["solver"] == "paper":
-            recorded = Solver.parse("paper").settings     # not recorded before 0.2; "paper" has not changed
         if stored["run"]["solver"] == config.solver and recorded != settings:
             raise records.RunFolderError(
-                f"{run_dir} was simulated with solver {config.solver!r} = "
-                f"{recorded or 'its float64 settings of version 0.1'!r}; {config.solver!r} is now "
-                f"{settings!r}, and a run is never resumed on other physics: start a new folder")
+                f"{run_dir} was simulated with solver {config.solver!r} = {recorded!r}; {config.solver!r} is "
+                f"now {settings!r}, and a run is never resumed on other physics: start a new folder{older}")
         if stored["run"] != json.loads(json.dumps(config.to_dict())):
             diffs = [f"{k}: {stored['run'].get(k)!r} in the folder vs {v!r} now"
                      for k, v in config.to_dict().items() if stored["run"].get(k) != v]
             raise records.RunFolderError(
                 f"{run_dir} holds a run with a different config ({'; '.join(diffs)}); "
-                f"use another --out folder or delete this one")
+                f"use another --out folder or delete this one{older}")
     else:
         records.write_json_atomic(config_path, _config_document(config))
 
@@ -447,7 +439,7 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
         first = 1
         for name in chunks:
             try:
-                a, b = (int(x) for x in name[len("gen-"):-len(".parquet")].split("-"))
+                a, b = records.parse_chunk_name(name)
             except ValueError:
                 raise records.RunFolderError(f"{checkpoint_path}: unexpected record file name {name!r}") from None
             if a != first:
@@ -459,7 +451,7 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
                                          f"the checkpoint at {generation}")
         start = generation + 1
     # records written after the last checkpoint (a kill in between) are redone identically
-    for stale in run_dir.glob("gen-*.parquet"):
+    for stale in run_dir.glob(records.CHUNK_GLOB):
         if stale.name not in chunks:
             stale.unlink()
     for tmp in run_dir.glob(".*.tmp"):

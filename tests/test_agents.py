@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from agents import records
+from agents import migrations, records
 from agents.base import mirror
 from agents.cli import main as cli_main
 from agents.executors import cohorts, run_many
@@ -201,32 +201,124 @@ def test_the_solver_is_part_of_a_runs_config(tmp_path):
         run_evolution(fast_config(generations=2, solver="paper"), run)
     paper = run_evolution(fast_config(generations=2, solver="paper"), tmp_path / "p")
     old = json.loads((paper / records.CONFIG).read_text())
-    del old["run"]["solver"]
+    del old["run"]["solver"], old["format_version"], old["solver_settings"]     # format 0
     (paper / records.CONFIG).write_text(json.dumps(old))
     run_evolution(fast_config(generations=2, solver="paper"), paper)          # resumes: the same config
     with pytest.raises(records.RunFolderError, match="solver: 'paper' in the folder vs 'converged'"):
         run_evolution(fast_config(generations=2), paper)
     assert RunConfig.from_dict(old["run"]).solver == "paper"
-    # such an old folder with a schedule whose meaning changed is refused
-    stiff = run_evolution(fast_config(generations=2, solver="paper", schedule="stiffness:4@2"), tmp_path / "s")
+    # such an old folder's stiffness: schedule developed linearly: it is read as linear-stiffness:
+    stiff = run_evolution(fast_config(generations=2, solver="paper", schedule="linear-stiffness:4@2"),
+                          tmp_path / "s")
     old = json.loads((stiff / records.CONFIG).read_text())
-    del old["run"]["solver"]
+    del old["run"]["solver"], old["format_version"], old["solver_settings"]
+    old["run"]["schedule"] = "stiffness:4@2"
     (stiff / records.CONFIG).write_text(json.dumps(old))
-    with pytest.raises(records.RunFolderError, match="developed linearly.*linear-stiffness"):
+    with pytest.raises(records.RunFolderError, match="schedule: 'linear-stiffness:4@2' in the folder vs "
+                                                     "'stiffness:4@2' now.*older format.*solver_was_the_papers"):
         run_evolution(fast_config(generations=2, solver="paper", schedule="stiffness:4@2"), stiff)
+    run_evolution(fast_config(generations=2, solver="paper", schedule="linear-stiffness:4@2"), stiff)
     # a folder whose preset has since changed settings is refused: the float64 "converged" of
-    # 0.1 (no settings recorded), and 0.2's, which softened light robots' rigid links
-    old = json.loads((run / records.CONFIG).read_text())
-    assert old["solver_settings"] == "substeps=4,iterations=2,relax=0,max_substeps=16,cap=2,precision=float32"
-    for settings in (None, "substeps=4,iterations=2,relax=0,cap=2,precision=float32"):
-        old["solver_settings"] = settings
+    # 0.1 (format 1, no settings recorded), and 0.2's, which softened light robots' rigid links
+    current = json.loads((run / records.CONFIG).read_text())
+    assert current["solver_settings"] == "substeps=4,iterations=2,relax=0,max_substeps=16,cap=2,precision=float32"
+    of_0_1 = {k: v for k, v in current.items() if k not in ("format_version", "solver_settings")}
+    of_0_2 = dict(of_0_1, solver_settings="substeps=4,iterations=2,relax=0,cap=2,precision=float32")
+    for old, match in ((of_0_1, "= 'its float64 settings of version 0.1'.*never resumed on other physics"),
+                       (of_0_2, "= 'substeps=4,iterations=2,relax=0,cap=2,precision=float32'.*never resumed")):
         (run / records.CONFIG).write_text(json.dumps(old))
-        with pytest.raises(records.RunFolderError, match="never resumed on other physics"):
+        with pytest.raises(records.RunFolderError, match=match):
             run_evolution(fast_config(generations=3), run)
     # the two solvers simulate different physics: the same seeds give other fitness
     a = records.load_records(run).fitness.to_numpy()
     b = records.load_records(paper).fitness.to_numpy()
     assert a.shape == b.shape and not np.array_equal(a, b)
+
+
+def _interrupted(config, run_dir, monkeypatch):
+    """``run_dir`` as a kill leaves it just before the checkpoint of generation 4."""
+    real = records.write_json_atomic
+
+    def dies_at_generation_4(path, data):
+        if Path(path).name == records.CHECKPOINT and data["generation"] == 4:
+            raise KeyboardInterrupt
+        real(path, data)
+
+    monkeypatch.setattr(records, "write_json_atomic", dies_at_generation_4)
+    with pytest.raises(KeyboardInterrupt):
+        run_evolution(config, run_dir)
+    monkeypatch.setattr(records, "write_json_atomic", real)
+    assert records.read_json(run_dir / records.CHECKPOINT, "checkpoint")["generation"] == 2
+    return run_dir
+
+
+def _old_layout(document: dict, version: int) -> dict:
+    """A current config document as a folder of ``version`` held it (see agents.migrations)."""
+    old = {k: v for k, v in document.items() if k != "format_version"}
+    if version <= 1:
+        del old["solver_settings"]
+    if version == 0:
+        old["run"] = {k: v for k, v in old["run"].items() if k not in ("solver", "adult_reevaluation")}
+        old["run"]["schedule"] = old["run"]["schedule"].removeprefix("linear-")   # its name then
+    return old
+
+
+@pytest.mark.parametrize("version", [0, 1, 2])
+def test_a_folder_of_an_older_format_resumes_with_identical_records(tmp_path, monkeypatch, version):
+    # what a folder of format 0 ran: the paper's solver, mass itself linear (then spelled mass:)
+    config = fast_config(generations=6, solver="paper", schedule="linear-mass:0.125@4")
+    reference = read(run_evolution(config, tmp_path / "ref"))
+    run = _interrupted(config, tmp_path / "old", monkeypatch)
+    document = json.loads((run / records.CONFIG).read_text())
+    assert document["format_version"] == migrations.FORMAT_VERSION == 3
+    old = _old_layout(document, version)
+    (run / records.CONFIG).write_text(json.dumps(old))
+    assert migrations.format_of(old) == version
+    upgraded, applied = migrations.read_config(run)
+    assert upgraded == document and len(applied) == 3 - version
+    assert run_state(run)["generations"] == 6 and not run_state(run)["done"]
+    run_evolution(config, run)
+    pd.testing.assert_frame_equal(reference, read(run))
+    assert json.loads((run / records.CONFIG).read_text()) == old          # read, never rewritten
+
+
+def test_a_folder_of_a_later_format_is_refused_in_one_line(tmp_path, capsys):
+    argv = ["evolve", "--schedule", "adult", "--generations", "2", "--seeds", "1", "--population", "1+1",
+            "--episode-time", "12", "--out", str(tmp_path / "cond"), "--quiet"]
+    assert cli_main(argv) == 0
+    run = tmp_path / "cond" / "seed_0001"
+    document = json.loads((run / records.CONFIG).read_text())
+    (run / records.CONFIG).write_text(json.dumps(dict(document, format_version=4, devoevo_gym_version="9.0")))
+    message = "a run folder of format 4, written by devoevo-gym 9.0; this one .* reads formats up to 3: upgrade"
+    with pytest.raises(records.RunFolderError, match=message):
+        run_evolution(fast_config(generations=2, optimizer_kwargs={"mu": 1, "lam": 1}), run)
+    capsys.readouterr()
+    for command in (argv, ["status", str(tmp_path / "cond")]):
+        assert cli_main(command) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("devoevo: error: ") and "format 4" in err[0], err
+    for bad in ("4", 2.5, True, -1):
+        (run / records.CONFIG).write_text(json.dumps(dict(document, format_version=bad)))
+        with pytest.raises(records.RunFolderError, match="is not a format"):
+            migrations.read_config(run)
+
+
+def test_migrations_are_named_and_documented_and_lead_to_the_current_format():
+    assert len(migrations.MIGRATIONS) == migrations.FORMAT_VERSION
+    for n, migration in enumerate(migrations.MIGRATIONS):
+        assert migration.__doc__.startswith(f"Format {n} to {n + 1}: ")
+    with pytest.raises(records.RunFolderError, match="not a devoevo run config"):
+        migrations.upgrade({"seed": 1})
+    current = {"format_version": 3, "run": {"solver": "converged"}, "solver_settings": "x"}
+    assert migrations.upgrade(current) == (current, [])
+
+
+def test_record_file_names_round_trip():
+    assert records.parse_chunk_name(records.chunk_name(51, 100)) == (51, 100)
+    assert records.parse_chunk_name("gen-1000000-1000049.parquet") == (1000000, 1000049)
+    for bad in ("gen-1-2.parquet", "gen-000002-000001.parquet", "gen-000001-000002.csv", "_config.json", 7):
+        with pytest.raises(ValueError, match="not a record file name such as gen-000001-000050.parquet"):
+            records.parse_chunk_name(bad)
 
 
 @pytest.mark.parametrize("damage", ["checkpoint", "records"])
