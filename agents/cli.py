@@ -101,7 +101,7 @@ def cmd_replay(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from benchmarks import engine, physics
+    from devoevo_gym.benchmarks import engine, physics
 
     if args.physics:
         return physics.main([] if args.out is None else ["--out", args.out])
@@ -219,8 +219,11 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--seed", type=int, default=0, help="motor-noise seed of the replay")
     replay.set_defaults(func=cmd_replay)
 
-    bench = sub.add_parser("bench", help="engine speed against pymunk and Box2D (python -m benchmarks.engine), "
-                                         "or --physics: the physics validation (python -m benchmarks.physics)")
+    bench_help = ("engine speed against pymunk and Box2D (python -m devoevo_gym.benchmarks.engine), or "
+                  "--physics: the physics validation (python -m devoevo_gym.benchmarks.physics)")
+    bench = sub.add_parser("bench", help=bench_help,
+                           description=f"{bench_help[0].upper()}{bench_help[1:]}. The other benchmarks run as "
+                                       f"python -m devoevo_gym.benchmarks.peers, .runner and .rl.")
     bench.add_argument("--no-peers", action="store_true")
     bench.add_argument("--quick", action="store_true", help="a smoke test of the speed benchmark, not a measurement")
     bench.add_argument("--physics", action="store_true", help="the physics validation tables instead of speed")

@@ -10,6 +10,7 @@ import os
 import shutil
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import pandas as pd
@@ -108,3 +109,60 @@ def test_bench_runs_from_an_installed_package(user_dir):
     assert "paper, batch 20" in out and "converged, batch 20" in out
     assert "1.00x" in out                              # the default at batch 20 is the baseline
 
+
+
+OPTIONAL = ("pymunk", "Box2D", "stable_baselines3", "torch", "ray", "nevergrad")
+BENCHMARKS = ("engine", "physics", "peers", "runner", "rl")
+
+
+def _python():
+    """The interpreter of the installed console script (its shebang)."""
+    first = Path(_script()).read_text().splitlines()[0]
+    return first[2:].strip() if first.startswith("#!") else sys.executable
+
+
+def _run(cwd, *args, **env):
+    """Run a command as a user would (no PYTHONPATH unless given), return its stdout."""
+    base = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONSTARTUP", "DEVOEVO_CACHE_DIR")}
+    proc = subprocess.run([str(a) for a in args], cwd=cwd, env={**base, "MPLBACKEND": "Agg", **env},
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, f"{' '.join(map(str, args))}: exit {proc.returncode}\n{proc.stderr}"
+    return proc.stdout
+
+
+def test_the_benchmarks_are_modules_of_the_installed_package(user_dir):
+    """python -m devoevo_gym.benchmarks.X from outside the checkout; devoevo bench names them."""
+    for name in BENCHMARKS:
+        out = _run(user_dir, _python(), "-m", f"devoevo_gym.benchmarks.{name}", "--help")
+        assert out.startswith(f"usage: python -m devoevo_gym.benchmarks.{name}"), out
+    assert "devoevo_gym.benchmarks.engine" in devoevo(user_dir, "bench", "--help").stdout
+    # importing the package, the CLI and the benchmarks pulls none of the optional peers
+    out = _run(user_dir, _python(), "-c", "import sys, devoevo_gym, agents.cli\n"
+               + "".join(f"import devoevo_gym.benchmarks.{name}\n" for name in BENCHMARKS)
+               + f"print(sorted({{m.split('.')[0] for m in sys.modules}} & {set(OPTIONAL)!r}))")
+    assert out.strip() == "[]", out
+
+
+def test_the_wheel_installs_only_devoevo_gym_and_agents(tmp_path, user_dir):
+    """A wheel (not editable) of the repository: its top-level packages, and the benchmarks
+    running from it, caching outside it."""
+    source = tmp_path / "src"            # a clean copy: setuptools' build/ may hold stale packages
+    source.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(REPO / name, source / name)
+    for package in ("devoevo_gym", "agents"):
+        shutil.copytree(REPO / package, source / package, ignore=shutil.ignore_patterns("__pycache__", "*.nb[ic]"))
+    _run(tmp_path, sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
+         "--wheel-dir", tmp_path / "dist", source)
+    (wheel,) = (tmp_path / "dist").glob("devoevo_gym-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    assert {n.split("/")[0] for n in names if ".dist-info/" not in n} == {"agents", "devoevo_gym"}
+    assert {f"devoevo_gym/benchmarks/{name}.py" for name in BENCHMARKS} <= set(names)
+    site = tmp_path / "site"
+    _run(tmp_path, sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", site, wheel)
+    env = {"PYTHONPATH": str(site), "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    out = _run(user_dir, sys.executable, "-c", "import devoevo_gym.benchmarks.physics as p\n"
+               "print(p.__file__)\nprint(p.default_cache())", **env)
+    module, cache = out.split()
+    assert Path(module).is_relative_to(site) and Path(cache) == tmp_path / "cache" / "devoevo-gym" / "physics"
+    assert _run(user_dir, sys.executable, "-m", "devoevo_gym.benchmarks.engine", "--help", **env).startswith("usage")

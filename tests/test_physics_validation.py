@@ -131,7 +131,7 @@ def test_convergence_criteria_count_rolling_within_three_points_inclusive():
 def test_cached_references_are_keyed_by_what_the_engine_computes(tmp_path, monkeypatch):
     """benchmarks.physics caches its references under a fingerprint of the engine's numerics:
     the same engine finds them, an engine that computes other numbers recomputes them."""
-    from benchmarks import physics
+    from devoevo_gym.benchmarks import physics
 
     paper = Solver.parse("paper")
     assert physics.engine_fingerprint.__wrapped__(paper) == physics.engine_fingerprint(paper)   # deterministic

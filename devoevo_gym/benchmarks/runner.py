@@ -1,6 +1,6 @@
 """Runner speed: overhead per generation, scaling with workers and Ray, projections.
 
-    python -m benchmarks.runner
+    python -m devoevo_gym.benchmarks.runner
 
 All figures are measured in this run; the projection for the paper's main
 experiment (2 conditions x 100 runs x 4000 generations x 20 evaluations)
@@ -9,6 +9,7 @@ uses the measured throughput with 2 workers.
 
 from __future__ import annotations
 
+import argparse
 import json
 import shutil
 import tempfile
@@ -18,6 +19,8 @@ from pathlib import Path
 from agents.executors import run_many
 from agents.records import LOG
 from agents.runner import RunConfig, run_evolution
+
+PROG = "python -m devoevo_gym.benchmarks.runner"
 
 
 def overhead(tmp: Path, generations: int = 12) -> dict:
@@ -42,7 +45,8 @@ def throughput(tmp: Path, name: str, executor: str, workers: int, runs: int = 4,
             "evaluations_per_s": runs * generations * 20 / wall}
 
 
-def main():
+def main(argv=None):
+    argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0]).parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="devoevo-bench-"))
     try:
         o = overhead(tmp)

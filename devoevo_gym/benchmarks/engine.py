@@ -1,8 +1,8 @@
 """Engine speed: our batched kernel, both solvers, vs pymunk and Box2D, measured in one run.
 
-    python -m benchmarks.engine            # everything (a few minutes)
-    python -m benchmarks.engine --no-peers # our engine only
-    devoevo bench [--no-peers]             # the same, from an installed package
+    python -m devoevo_gym.benchmarks.engine              # everything (a few minutes)
+    python -m devoevo_gym.benchmarks.engine --no-peers   # our engine only
+    devoevo bench [--no-peers]                           # the same
 
 Prints CPU ms per full 60 s starfish evaluation (12 000 control steps of 5 ms)
 for the default solver at batch sizes 1, 20, 64 and 256 and for the paper's
@@ -30,6 +30,8 @@ from devoevo_gym.physics import DEFAULT_SOLVER, Solver
 from devoevo_gym.robots import starfish as sf
 
 AUTHORS_ENGINE_S = 0.39   # the authors' C++ engine, one episode, measured on this machine class
+
+PROG = "python -m devoevo_gym.benchmarks.engine"
 
 
 def _median_cpu(run, repeats: int, clock=time.process_time) -> float:
@@ -101,7 +103,7 @@ def startup_seconds() -> float:
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     parser.add_argument("--no-peers", action="store_true", help="skip pymunk and Box2D")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--quick", action="store_true", help="batches 1 and 20, one repeat, no voxel or start-up "
@@ -140,7 +142,7 @@ def main(argv=None):
               f"{v['voxel_steps_per_s']:.3g} voxel-steps/s")
 
     if not args.no_peers:
-        from benchmarks import peers
+        from devoevo_gym.benchmarks import peers
 
         genotype = np.random.default_rng(0).random((1, sf.N_GENES))
         settings = [("pymunk", peers.run_pymunk, 3, "converged"), ("pymunk", peers.run_pymunk, 1, ""),

@@ -1,8 +1,8 @@
 """Physics validation of the solvers: rest, energy and convergence over the morphology range.
 
-    python -m benchmarks.physics                      # the default solver and "paper"
-    python -m benchmarks.physics --gaits 200 --out docs/physics
-    python -m benchmarks.physics --solver substeps=3,iterations=1,relax=1,cap=2
+    python -m devoevo_gym.benchmarks.physics                      # the default solver and "paper"
+    python -m devoevo_gym.benchmarks.physics --gaits 200 --out docs/physics
+    python -m devoevo_gym.benchmarks.physics --solver substeps=3,iterations=1,relax=1,cap=2
 
 Prints, for each solver, the rest table (zero-amplitude gaits, without and
 with motor noise), the energy table (a passive drop) and the convergence table
@@ -11,9 +11,12 @@ with motor noise), the energy table (a passive drop) and the convergence table
 ``--voxel-gaits``, the voxel robot's against its dt/16 and dt/8 references),
 and writes the energy-vs-time figure of mass 1/8.  The
 criteria are those of :mod:`devoevo_gym.validation`.  Reference results are
-cached (``--cache``) because they cost 14-28x the default solver, keyed by
-their solver and by a fingerprint of what the engine computes with it (a
-change of the numerics recomputes them); the solvers under test always run.
+cached because they cost 14-28x the default solver, keyed by their solver
+and by a fingerprint of what the engine computes with it (a change of the
+numerics recomputes them, so checkouts and installs can share one cache);
+the solvers under test always run.  The cache is a per-user folder
+(:func:`default_cache`; ``--cache DIR`` for another, ``--no-cache`` for none),
+never the package's own.
 """
 
 from __future__ import annotations
@@ -21,7 +24,10 @@ from __future__ import annotations
 import argparse
 import functools
 import hashlib
+import os
+import sys
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +37,17 @@ from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import DEFAULT_SOLVER, Solver
 
 NOISE_SEEDS = tuple(range(8))
+
+PROG = "python -m devoevo_gym.benchmarks.physics"
+
+
+def default_cache() -> Path:
+    """Where the reference results are cached: ``$DEVOEVO_CACHE_DIR/physics`` if that is set,
+    else ``$XDG_CACHE_HOME/devoevo-gym/physics`` (``~/.cache/devoevo-gym/physics``)."""
+    if os.environ.get("DEVOEVO_CACHE_DIR"):
+        return Path(os.environ["DEVOEVO_CACHE_DIR"]).expanduser() / "physics"
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache").expanduser()
+    return base / "devoevo-gym" / "physics"
 
 
 @functools.cache
@@ -65,15 +82,26 @@ def _key(kind: str, solver: Solver, *parts, robot: str = "starfish") -> str:
 
 
 def _cached(cache: Path | None, key: str, compute):
+    """``compute()``'s arrays, from ``cache`` if they are there; written there atomically
+    (a folder that cannot be written, or an unreadable file, only costs the computation)."""
     if cache is None:
         return compute()
     path = cache / (hashlib.sha1(key.encode()).hexdigest()[:16] + ".npz")
     if path.exists():
-        with np.load(path) as data:
-            return {k: data[k] for k in data.files}
+        try:
+            with np.load(path) as data:
+                return {k: data[k] for k in data.files}
+        except (OSError, ValueError, zipfile.BadZipFile) as exc:
+            print(f"(cache file {path} unreadable, recomputing: {exc})", file=sys.stderr)
     result = compute()
-    cache.mkdir(parents=True, exist_ok=True)
-    np.savez(path, **{k: np.asarray(x) for k, x in result.items()})
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        with open(tmp, "wb") as f:
+            np.savez(f, **{k: np.asarray(x) for k, x in result.items()})
+        os.replace(tmp, path)
+    except OSError as exc:
+        print(f"(cannot cache in {cache}: {exc}; give --cache DIR or --no-cache)", file=sys.stderr)
     return result
 
 
@@ -180,15 +208,21 @@ def energy_figure(solvers, out: Path, seconds: float = 20.0):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     parser.add_argument("--solver", action="append", help="solver(s) to validate (default: the default and paper)")
     parser.add_argument("--gaits", type=int, default=200, help="random gaits per morphology for convergence")
     parser.add_argument("--out", type=Path, help="write validation.md and the energy figure here")
-    parser.add_argument("--cache", type=Path, default=Path(".physics-cache"), help="reference results cache")
+    parser.add_argument("--cache", type=Path, default=None,
+                        help=f"folder of the reference results cache (default {default_cache()})")
+    parser.add_argument("--no-cache", action="store_true", help="compute the references, cache nothing")
     parser.add_argument("--skip-convergence", action="store_true")
     parser.add_argument("--voxel-gaits", type=int, default=0, help="also the voxel robot's convergence, "
                                                                    "with this many random gaits per morphology")
     args = parser.parse_args(argv)
+    if args.no_cache:
+        args.cache = None
+    elif args.cache is None:
+        args.cache = default_cache()
     solvers = [Solver.parse(s) for s in (args.solver or [DEFAULT_SOLVER, "paper"])]
 
     start = time.perf_counter()

@@ -1,21 +1,22 @@
 """Environment throughput under Stable-Baselines3 PPO: our batched VecEnv vs DummyVecEnv.
 
-    python -m benchmarks.rl
+    python -m devoevo_gym.benchmarks.rl
 
 Env steps per second while PPO collects rollouts and trains (``model.learn``),
 with 8 and 32 envs, through :class:`agents.rl.sb3.SB3VecEnv` (one kernel call
 per step for all envs) and through SB3's ``DummyVecEnv`` over single envs,
-in the same run.  Also the raw stepping rate with random actions.
+in the same run.  Also the raw stepping rate with random actions.  Needs the
+``[rl]`` extra (Stable-Baselines3, imported when the benchmark runs).
 """
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
-from stable_baselines3 import PPO
 
-from agents.rl.sb3 import make_dummy_vec_env, make_sb3_vec_env
+PROG = "python -m devoevo_gym.benchmarks.rl"
 
 
 def raw_rate(env, steps: int) -> float:
@@ -28,6 +29,8 @@ def raw_rate(env, steps: int) -> float:
 
 
 def ppo_rate(env, timesteps: int) -> float:
+    from stable_baselines3 import PPO
+
     model = PPO("MlpPolicy", env, n_steps=max(16, 512 // env.num_envs), batch_size=256, n_epochs=2,
                 seed=0, device="cpu")
     model.learn(total_timesteps=env.num_envs * model.n_steps)          # warm-up
@@ -36,7 +39,12 @@ def ppo_rate(env, timesteps: int) -> float:
     return timesteps / (time.perf_counter() - start)
 
 
-def main():
+def main(argv=None):
+    argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0]).parse_args(argv)
+    try:
+        from agents.rl.sb3 import make_dummy_vec_env, make_sb3_vec_env
+    except ImportError as exc:
+        raise SystemExit(f"the RL benchmark needs the [rl] extra (pip install torch==2.13.0 'devoevo-gym[rl]'): {exc}")
     print("Starfish-v0 (frame_skip 10) env steps per second")
     print(f"{'vec env':28s} {'envs':>5s} {'random actions':>15s} {'PPO learn':>10s}")
     for n in (8, 32):

@@ -9,11 +9,19 @@ and play the same open-loop gait, one robot at a time (they do not batch).
   nodes cannot tunnel through it.
 * Box2D (the ``box2d`` wheel, 2.3): ``b2DistanceJoint`` with frequency and
   damping ratio, i.e. Catto's soft constraints, like our engine.
+
+    python -m devoevo_gym.benchmarks.peers [--substeps N] [--seed S]   # one episode in each
+
+Both are optional (``pip install 'devoevo-gym[bench]'``) and imported only
+when an episode runs.  :mod:`devoevo_gym.benchmarks.engine` times them against
+our engine.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
+import time
 
 import numpy as np
 
@@ -134,3 +142,30 @@ def run_box2d(genotype, substeps: int = 6, seed: int = 0, velocity_iterations: i
             world.Step(sf.DT / substeps, velocity_iterations, 1)
 
     return _play(genotype, body, rng, nodes, set_rest, advance)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m devoevo_gym.benchmarks.peers",
+                                     description="One 60 s starfish episode (a random gait, adult) in pymunk "
+                                                 "and in Box2D: fitness, worst rigid strain, CPU time.")
+    parser.add_argument("--substeps", type=int, help="substeps per 5 ms step (default: each one's converged "
+                                                     "setting, pymunk 3, Box2D 6)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the gait and of the motor noise")
+    args = parser.parse_args(argv)
+    genotype = np.random.default_rng(args.seed).random((1, sf.N_GENES))
+    for name, run, substeps in (("pymunk", run_pymunk, 3), ("Box2D", run_box2d, 6)):
+        substeps = args.substeps or substeps
+        start = time.process_time()
+        try:
+            r = run(genotype, substeps=substeps, seed=args.seed)
+        except ImportError as exc:
+            print(f"{name}: not installed ({exc}); pip install 'devoevo-gym[bench]'")
+            continue
+        state = f"worst rigid strain {r['max_rigid_strain']:.1%}" if r["finite"] else "blew up (NaN)"
+        print(f"{name}, {substeps} substeps: fitness {r['fitness']:+.2f} m, {state}, "
+              f"{time.process_time() - start:.1f} s CPU")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
