@@ -25,6 +25,7 @@ from agents import experiment
 from agents.executors import COHORT_LANES
 from agents.records import RunFolderError
 from devoevo_gym.development import parse_generational
+from devoevo_gym.robots import starfish, voxel
 
 
 class _Parser(argparse.ArgumentParser):
@@ -100,7 +101,7 @@ def cmd_replay(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from benchmarks import engine, physics
+    from devoevo_gym.benchmarks import engine, physics
 
     if args.physics:
         return physics.main([] if args.out is None else ["--out", args.out])
@@ -167,7 +168,10 @@ def build_parser() -> argparse.ArgumentParser:
                              "directory) or path/to/file.py:Class")
     evolve.add_argument("--out", help="condition folder (a run folder seed_0001, seed_0002, ... per seed)")
     evolve.add_argument("--checkpoint-every", type=_positive_int, default=50)
-    evolve.add_argument("--episode-time", type=float, help="episode length in s (default 60, as the paper)")
+    evolve.add_argument("--episode-time", type=float,
+                        help=f"episode length in s, settling included (default: the env's, "
+                             f"{starfish.EPISODE_TIME:g} for the starfish as the paper, "
+                             f"{voxel.EPISODE_TIME:g} for the voxel robot as Kriegman et al.)")
     evolve.add_argument("--env", default=experiment.DEFAULT_ENV,
                         help="a gait env: DevoEvo/StarfishGait-v0, DevoEvo/VoxelGait-v0, or module:ID / "
                              "path/to/file.py:ID for one that module registers")
@@ -215,8 +219,11 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--seed", type=int, default=0, help="motor-noise seed of the replay")
     replay.set_defaults(func=cmd_replay)
 
-    bench = sub.add_parser("bench", help="engine speed against pymunk and Box2D (python -m benchmarks.engine), "
-                                         "or --physics: the physics validation (python -m benchmarks.physics)")
+    bench_help = ("engine speed against pymunk and Box2D (python -m devoevo_gym.benchmarks.engine), or "
+                  "--physics: the physics validation (python -m devoevo_gym.benchmarks.physics)")
+    bench = sub.add_parser("bench", help=bench_help,
+                           description=f"{bench_help[0].upper()}{bench_help[1:]}. The other benchmarks run as "
+                                       f"python -m devoevo_gym.benchmarks.peers, .runner and .rl.")
     bench.add_argument("--no-peers", action="store_true")
     bench.add_argument("--quick", action="store_true", help="a smoke test of the speed benchmark, not a measurement")
     bench.add_argument("--physics", action="store_true", help="the physics validation tables instead of speed")

@@ -11,7 +11,7 @@ Three checks, over the morphology range users reach:
 * **convergence**: random gaits give the same distribution of fitness as a
   reference of the same engine at a smaller step and more sweeps.
 
-The tests run small versions of these; ``python -m benchmarks.physics`` runs
+The tests run small versions of these; ``python -m devoevo_gym.benchmarks.physics`` runs
 them whole and prints the README's tables.
 """
 

@@ -1,4 +1,4 @@
-"""The physics validation suite, small enough for CI (the whole of it: python -m benchmarks.physics).
+"""The physics validation suite, small enough for CI (the whole of it: python -m devoevo_gym.benchmarks.physics).
 
 Rest, energy and convergence of the default solver over the morphology range,
 against a reference of the same engine at dt/4 with 20 sweeps; and the paper's
@@ -129,9 +129,9 @@ def test_convergence_criteria_count_rolling_within_three_points_inclusive():
 
 
 def test_cached_references_are_keyed_by_what_the_engine_computes(tmp_path, monkeypatch):
-    """benchmarks.physics caches its references under a fingerprint of the engine's numerics:
+    """devoevo_gym.benchmarks.physics caches its references under a fingerprint of the engine's numerics:
     the same engine finds them, an engine that computes other numbers recomputes them."""
-    from benchmarks import physics
+    from devoevo_gym.benchmarks import physics
 
     paper = Solver.parse("paper")
     assert physics.engine_fingerprint.__wrapped__(paper) == physics.engine_fingerprint(paper)   # deterministic

@@ -408,7 +408,7 @@ def test_bad_drag_coefficients():
 
 def test_converged_means_the_voxel_robots_own_setting_everywhere(tmp_path):
     """The voxel robot's lattice needs 8 substeps of 5 sweeps to rank random gaits as the
-    references do (python -m benchmarks.physics --voxel-gaits 200): "converged" means that
+    references do (python -m devoevo_gym.benchmarks.physics --voxel-gaits 200): "converged" means that
     for its envs, its Worlds and its run folders; "paper" and spelled-out settings do not change."""
     import json
 
@@ -434,7 +434,7 @@ def test_converged_means_the_voxel_robots_own_setting_everywhere(tmp_path):
 
 
 def test_random_voxel_gaits_rank_as_the_reference_does():
-    """The small version of the voxel convergence check (the whole: python -m benchmarks.physics
+    """The small version of the voxel convergence check (the whole: python -m devoevo_gym.benchmarks.physics
     --voxel-gaits 200): at mass 0.25 its converged setting ranks 24 random gaits as the dt/8
     reference does (0.93); the starfish's 4 x 2, which it ran until 0.3, did not (0.70)."""
     from scipy import stats

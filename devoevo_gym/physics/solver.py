@@ -11,7 +11,7 @@ substeps (up to 16) for robots whose stiffest spring a substep of dt/4 does
 not resolve: the rigid links of light robots.  Softening those links instead
 (holding them at the frequency dt/4 resolves) was stable but let motor noise
 shake light robots 2.5-5x further than converged physics does.
-``python -m benchmarks.physics`` measures both solvers over the morphology range.
+``python -m devoevo_gym.benchmarks.physics`` measures both solvers over the morphology range.
 """
 
 from __future__ import annotations
@@ -155,7 +155,7 @@ class Solver:
 SOLVERS = {
     # the authors' engine is double precision
     "paper": Solver(substeps=1, iterations=5, relax_iterations=0, name="paper"),
-    # chosen by measurement (python -m benchmarks.physics; README "Physics"): 4 substeps of 2
+    # chosen by measurement (python -m devoevo_gym.benchmarks.physics; docs/physics.md): 4 substeps of 2
     # sweeps resolve every spring of the supported range but the rigid links of light robots,
     # which take up to 16 substeps of 2 radians (mass 1/8: 8; beyond 16, at mass 1/64, the cap
     # holds them at 2 radians a substep); float32 halves the bytes the sweeps move, and passes

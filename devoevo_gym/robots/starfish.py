@@ -64,7 +64,7 @@ DROP_GAP = 0.1             # the lowest particle starts this far above the floor
 ROLL_REVOLUTIONS = 2.0
 
 # Each coefficient's range over which the default solver is validated
-# (python -m benchmarks.physics); outside it, the envs warn.
+# (python -m devoevo_gym.benchmarks.physics); outside it, the envs warn.
 VALIDATED_RANGE = {"size": (0.25, 2.0), "stiffness": (1 / 16, 16.0), "mass": (1 / 16, 16.0),
                    "gravity": (1 / 16, 16.0)}
 
@@ -262,8 +262,8 @@ def _warn_outside_validated_range(morphology: Morphology) -> None:
             # one message per coefficient and side, so a developmental run warns once
             side = f"below {low:g}" if value < low else f"above {high:g}"
             warnings.warn(f"starfish {name} {side} lies outside the range the physics is validated for "
-                          f"({low:g}..{high:g}; python -m benchmarks.physics): results may be numerical artefacts",
-                          stacklevel=3)
+                          f"({low:g}..{high:g}; python -m devoevo_gym.benchmarks.physics): results may be "
+                          f"numerical artefacts", stacklevel=3)
 
 
 def episode_steps(episode_time: float) -> int:

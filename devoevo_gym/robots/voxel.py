@@ -74,8 +74,8 @@ DT = 0.002
 #: what ``solver="converged"`` means for this robot: 8 substeps of 5 sweeps a 2 ms step.  The
 #: starfish's 4 x 2 ranks random voxel gaits only 0.59-0.77 alike with the dt/16 reference, where
 #: the dt/8 and dt/16 references agree 0.82-0.95; 8 x 5 passes all six points of the validation
-#: (both encodings, mass 1, 0.25, 0.1; python -m benchmarks.physics --voxel-gaits 200), 2-3x
-#: the sweeps (8 x 2, 4 x 5, 16 x 1, 8 x 3) pass 2-3 of them.  Its springs never need more
+#: (both encodings, mass 1, 0.25, 0.1; python -m devoevo_gym.benchmarks.physics --voxel-gaits 200),
+#: 2-3x the sweeps (8 x 2, 4 x 5, 16 x 1, 8 x 3) pass 2-3 of them.  Its springs never need more
 #: substeps (at most 0.5 radians a substep at mass 0.1): the starfish's cap and bound are kept.
 CONVERGED_SOLVER = Solver(substeps=8, iterations=5, relax_iterations=0, max_omega_h=2.0, precision="float32",
                           max_substeps=16, name="converged")
