@@ -34,6 +34,10 @@ PROGRESS = "_progress.json"
 LOCK = "_lock"              # flock'ed by the process running the run
 ADULT_REEVALUATION = "_adult_reevaluation.parquet"   # evo-devo runs: last generations on the adult robot
 
+#: the gait envs' ``info`` keys every member's row records (each robot declares them among its
+#: ``gait_info_keys``), with their column types
+INFO_COLUMNS = (("revolutions", pa.float64()), ("rolled", pa.bool_()), ("diverged", pa.bool_()))
+
 SCHEMA = pa.schema([
     ("seed", pa.int64()),
     ("generation", pa.int64()),
@@ -41,9 +45,7 @@ SCHEMA = pa.schema([
     ("member", pa.int64()),           # unique id of the individual within the run
     ("parent", pa.int64()),           # id of its parent (itself for a surviving parent), -1 for none
     ("fitness", pa.float64()),
-    ("revolutions", pa.float64()),
-    ("rolled", pa.bool_()),
-    ("diverged", pa.bool_()),
+    *INFO_COLUMNS,
     ("size", pa.float64()),
     ("stiffness", pa.float64()),
     ("mass", pa.float64()),

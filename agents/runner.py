@@ -180,6 +180,10 @@ class Evaluator:
         env.set_generation(generation)
         env.reset(seed=seed)
         _, fitness, _, _, info = env.step(genotypes.astype(np.float32))
+        missing = [name for name, _ in records.INFO_COLUMNS if name not in info]
+        if missing:
+            raise ValueError(f"{self.config.env_id}: the gait env's info lacks {missing}, which the records "
+                             f"hold for every member (a gait env's robot declares them in gait_info_keys)")
         return np.asarray(fitness, dtype=np.float64), info, env.morphology
 
     def close(self):
@@ -352,9 +356,8 @@ def _append_rows(rows, seed, generation, member_ids, parent_ids, genotypes, fitn
     rows["member"].extend(np.asarray(member_ids).tolist())
     rows["parent"].extend(np.asarray(parent_ids).tolist())
     rows["fitness"].extend(fitness.tolist())
-    rows["revolutions"].extend(np.asarray(info["revolutions"], dtype=float).tolist())
-    rows["rolled"].extend(np.asarray(info["rolled"], dtype=bool).tolist())
-    rows["diverged"].extend(np.asarray(info["diverged"], dtype=bool).tolist())
+    for name, kind in records.INFO_COLUMNS:
+        rows[name].extend(np.asarray(info[name], dtype=kind.to_pandas_dtype()).tolist())
     for name in ("size", "stiffness", "mass", "gravity"):
         rows[name].extend([getattr(morphology, name)] * n)
     rows["genotype"].extend(np.asarray(genotypes, dtype=np.float64).tolist())

@@ -613,3 +613,34 @@ def test_the_headline_file_extends_the_figure_3_runs_to_40_seeds(tmp_path):
     for config, run_dir in headline:
         assert run_dir.parent.name in first and run_dir.name == f"seed_{config.seed:04d}"
         assert dataclasses.replace(config, seed=1) == dataclasses.replace(first[run_dir.parent.name], seed=1)
+
+
+def test_records_take_their_info_columns_from_the_declared_keys(monkeypatch):
+    """The runner records the info keys that agents.records.INFO_COLUMNS names, which every robot
+    declares among its gait_info_keys; a plug-in env whose info lacks one is told which."""
+    from agents import records
+    from agents.runner import Evaluator, RunConfig
+    from devoevo_gym.registry import ENVS, robot_of
+
+    names = [name for name, _ in records.INFO_COLUMNS]
+    assert records.SCHEMA.names[6:6 + len(names)] == names
+    for env_id in ENVS:
+        assert set(names) <= set(robot_of(env_id).gait_info_keys)
+
+    class Lacking:
+        morphology = None
+
+        def set_generation(self, g):
+            pass
+
+        def reset(self, seed=None):
+            pass
+
+        def step(self, genotypes):
+            n = len(genotypes)
+            return None, np.zeros(n), None, None, {"rolled": np.zeros(n, bool), "diverged": np.zeros(n, bool)}
+
+    evaluator = Evaluator(RunConfig(seed=1, generations=1))
+    monkeypatch.setattr(evaluator, "_env", lambda n: Lacking())
+    with pytest.raises(ValueError, match=r"lacks \['revolutions'\]"):
+        evaluator.evaluate(np.zeros((2, 24)), 1, 0)
