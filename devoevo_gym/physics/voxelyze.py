@@ -21,9 +21,11 @@ within the step).  Integration is explicit: one force pass, then symplectic
 Euler on momenta, positions and the quaternion, at a fixed step
 ``dt = dt_frac / (2 pi sqrt(k_max / m))``.
 
-Self-collision is not modelled (evosoro enables it, but for a 4 x 4 x 3 solid
-lattice it never acts: in Voxelyze's own runs with it on and off the
-trajectories are bit-identical; ``docs/voxelyze.md``).  Volume effects,
+Self-collision is modelled as evosoro runs it (``SelfColEnabled`` 1,
+``ColSystem`` 3, ``CollisionHorizon`` 2): surface voxels more than three bonds
+apart repel with ``E L`` times their overlap of 0.75 (s1 + s2), from a
+candidate list refreshed whenever the fastest voxel has moved half a lattice
+step since the last refresh.  Volume effects,
 plasticity, failure and Voxelyze's maximum-velocity limit are off in
 Kriegman's runs and are not implemented.
 
@@ -49,6 +51,11 @@ last               (9, E, B)     the bond's last local deformation (pos2, angle1
 size0, size1       (N, B)        the voxels' start / end size factors (1 = nominal)
 phase0, phase1     (N, B)        start / end actuation phases (cycles)
 ext_force          (3, N, B)     external force on each voxel (tests)
+col_a, col_b       (P,)          surface-voxel pairs more than 3 bonds apart
+col_active         (P, B)        True: the pair is on the lane's collision list
+col_travel         (B,)          max voxel travel (lattice steps) since the last
+                                 refresh of the list (inf: refresh now)
+col_force          (3, N, B)     the step's collision force on each voxel
 =================  ============  ===============================================
 """
 
@@ -103,6 +110,8 @@ class VoxelyzeParams:
     growth_start: float = np.inf     # start of the in-life growth window (evo: never)
     growth_time: float = 0.0         # its length (evo-devo: 10 s from 0.5 s)
     floor: bool = True
+    self_collisions: bool = True     # SelfColEnabled
+    collision_horizon: float = 2.0   # CollisionHorizon
     mass_factor: float = 1.0         # multiplies the density (devo-evo's mass development)
 
     @property
@@ -347,12 +356,71 @@ def _bond_pass(bond_a, bond_b, bond_axis, lane, pos, quat, scale, small, last, f
 
 
 # ---------------------------------------------------------------------------
+# self-collision (CVX_Sim::UpdateCollisions, CalcL1Bonds; CVXS_BondCollision::CalcContactForce)
+# ---------------------------------------------------------------------------
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _collision_pass(col_a, col_b, col_active, col_travel, lane, pos, linmom, scale, col_force, dt, horizon):
+    N = pos.shape[1]
+    B = pos.shape[2]
+    n_pairs = col_a.shape[0]
+    for b in range(B):
+        inv_m = lane[1, b]
+        L = lane[3, b]
+        # the list is refreshed when the fastest voxel has travelled (horizon - 1) / 2 lattice steps
+        vmax2 = 0.0
+        for i in range(N):
+            vx = linmom[0, i, b] * inv_m
+            vy = linmom[1, i, b] * inv_m
+            vz = linmom[2, i, b] * inv_m
+            v2 = vx * vx + vy * vy + vz * vz
+            if v2 > vmax2:
+                vmax2 = v2
+        col_travel[b] += abs(np.sqrt(vmax2) * dt / L)
+        if col_travel[b] > (horizon - 1.0) / 2.0:
+            col_travel[b] = 0.0
+            filt = horizon * 1.5 * L
+            for k in range(n_pairs):
+                ia = col_a[k]
+                ib = col_b[k]
+                dx = pos[0, ia, b] - pos[0, ib, b]
+                dy = pos[1, ia, b] - pos[1, ib, b]
+                dz = pos[2, ia, b] - pos[2, ib, b]
+                d2 = dx * dx + dy * dy + dz * dz
+                act = horizon * (scale[ia, b] + scale[ia, b]) * 0.5     # (sic: voxel a's scale twice)
+                col_active[k, b] = d2 < filt * filt and d2 < act * act
+        for i in range(N):
+            col_force[0, i, b] = 0.0
+            col_force[1, i, b] = 0.0
+            col_force[2, i, b] = 0.0
+        a1 = lane[5, b]
+        for k in range(n_pairs):
+            if not col_active[k, b]:
+                continue
+            ia = col_a[k]
+            ib = col_b[k]
+            dx = pos[0, ib, b] - pos[0, ia, b]
+            dy = pos[1, ib, b] - pos[1, ia, b]
+            dz = pos[2, ib, b] - pos[2, ia, b]
+            d = np.sqrt(dx * dx + dy * dy + dz * dz)
+            overlap = (scale[ia, b] + scale[ib, b]) * 0.75 - d
+            if overlap > 0.0:
+                f = a1 * overlap / d
+                col_force[0, ib, b] += dx * f
+                col_force[1, ib, b] += dy * f
+                col_force[2, ib, b] += dz * f
+                col_force[0, ia, b] -= dx * f
+                col_force[1, ia, b] -= dy * f
+                col_force[2, ia, b] -= dz * f
+
+
+# ---------------------------------------------------------------------------
 # the voxel pass (CVXS_Voxel::EulerStep)
 # ---------------------------------------------------------------------------
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _voxel_pass(vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom, scale, force, m1, m2, ext_force,
-                size0, size1, phase0, phase1, t, dt, slow_z, col_z, floor, init_time, min_temp_fact,
+                col_force, size0, size1, phase0, phase1, t, dt, slow_z, col_z, floor, init_time, min_temp_fact,
                 growth_amp, growth_start, growth_time):
     N = pos.shape[1]
     B = pos.shape[2]
@@ -389,6 +457,9 @@ def _voxel_pass(vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom, scal
                         fx += force[0, e, b]
                         fy += force[1, e, b]
                         fz += force[2, e, b]
+                fx += col_force[0, i, b]
+                fy += col_force[1, i, b]
+                fz += col_force[2, i, b]
                 fz += m * lane[18, b]
                 fx += ext_force[0, i, b]
                 fy += ext_force[1, i, b]
@@ -502,12 +573,15 @@ def _voxel_pass(vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom, scal
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _run(n_steps, t, dt, bond_a, bond_b, bond_axis, vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom,
-         scale, small, last, force, m1, m2, ext_force, size0, size1, phase0, phase1, bond_z, slow_z, col_z, floor,
+         scale, small, last, force, m1, m2, ext_force, col_a, col_b, col_active, col_travel, col_force, collisions,
+         horizon, size0, size1, phase0, phase1, bond_z, slow_z, col_z, floor,
          init_time, min_temp_fact, growth_amp, growth_start, growth_time):
     for _ in range(n_steps):
+        if collisions:
+            _collision_pass(col_a, col_b, col_active, col_travel, lane, pos, linmom, scale, col_force, dt, horizon)
         _bond_pass(bond_a, bond_b, bond_axis, lane, pos, quat, scale, small, last, force, m1, m2, dt, bond_z)
         _voxel_pass(vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom, scale, force, m1, m2, ext_force,
-                    size0, size1, phase0, phase1, t, dt, slow_z, col_z, floor, init_time, min_temp_fact,
+                    col_force, size0, size1, phase0, phase1, t, dt, slow_z, col_z, floor, init_time, min_temp_fact,
                     growth_amp, growth_start, growth_time)
         t += dt
     return t
@@ -570,6 +644,27 @@ def lattice_bonds(cells):
             vox_bond, vox_role)
 
 
+def collision_pairs(vox_bond, bond_a, bond_b, hops=3):
+    """Candidate self-collision pairs (a < b): surface voxels (a missing face bond) more than
+    ``hops`` bonds apart (``CVX_Voxel::CalcNearby`` with 1.5 x CollisionHorizon hops)."""
+    N = len(vox_bond)
+    nbrs = [[] for _ in range(N)]
+    for i, j in zip(bond_a, bond_b):
+        nbrs[i].append(j)
+        nbrs[j].append(i)
+    surface = [i for i in range(N) if (vox_bond[i] < 0).any()]
+    pairs = []
+    for i in surface:
+        near = {i}
+        frontier = [i]
+        for _ in range(hops):
+            frontier = [n for f in frontier for n in nbrs[f] if n not in near]
+            near.update(frontier)
+        pairs.extend((i, j) for j in surface if j > i and j not in near)
+    pairs = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    return np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
+
+
 class VoxelyzeWorld:
     """B lanes of one lattice shape, each with its own :class:`VoxelyzeParams` and genes.
 
@@ -619,6 +714,11 @@ class VoxelyzeWorld:
         self.m1 = np.zeros((3, E, B))
         self.m2 = np.zeros((3, E, B))
         self.ext_force = np.zeros((3, N, B))
+        self.col_a, self.col_b = collision_pairs(self.vox_bond, self.bond_a, self.bond_b,
+                                                 int(p0.collision_horizon * 1.5))
+        self.col_active = np.zeros((len(self.col_a), B), dtype=np.bool_)
+        self.col_travel = np.full(B, np.inf)
+        self.col_force = np.zeros((3, N, B))
 
         def lanes(x, default):
             x = np.full((N, B), default, dtype=np.float64) if x is None else np.asarray(x, dtype=np.float64)
@@ -640,7 +740,9 @@ class VoxelyzeWorld:
         self.t = _run(int(n_steps), self.t, self.dt, self.bond_a, self.bond_b, self.bond_axis, self.vox_bond,
                       self.vox_role, self.fixed, self.lane, self.pos, self.quat, self.linmom, self.angmom,
                       self.scale, self.small, self.last, self.force, self.m1, self.m2, self.ext_force,
-                      self.size0, self.size1, self.phase0, self.phase1, p.bond_damping, p.slow_damping,
+                      self.col_a, self.col_b, self.col_active, self.col_travel, self.col_force,
+                      p.self_collisions and len(self.col_a) > 0, p.collision_horizon, self.size0, self.size1,
+                      self.phase0, self.phase1, p.bond_damping, p.slow_damping,
                       p.col_damping, p.floor, p.init_time, p.min_temp_fact, p.growth_amplitude,
                       p.growth_start, p.growth_time)
         self.steps += int(n_steps)

@@ -1,0 +1,205 @@
+"""Physical behaviour of the Voxelyze port (devoevo_gym.physics.voxelyze)."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from devoevo_gym.physics import voxelyze as vz
+
+
+def block(nx, ny, nz):
+    return np.array([(x, y, z) for z in range(nz) for y in range(ny) for x in range(nx)])
+
+
+PASSIVE = dict(temp_amplitude=0.0)
+
+
+def test_constants_match_voxelyze():
+    p = vz.VoxelyzeParams()
+    assert p.mass == pytest.approx(1.0)                        # density 1e6 kg/m^3 x (1 cm)^3
+    assert p.stable_dt() == pytest.approx(7.11762556e-4, rel=1e-8)   # what Voxelyze's CalcMaxDt prints
+    assert p.dt() == pytest.approx(2.49116894e-4, rel=1e-8)
+    lane = vz.lane_constants([p])[:, 0]
+    L = vz._L
+    assert lane[L["a1"]] == pytest.approx(5e4)                   # E A / L
+    assert lane[L["b1"]] == pytest.approx(5e4)                   # 12 E I / L^3
+    assert lane[L["b3"]] == pytest.approx(5e6 * 1e-8 / 12 * 2 / 0.01)
+    assert lane[L["k_floor"]] == pytest.approx(1e5)
+
+
+def test_lattice_bonds():
+    a, b, axis, vox_bond, vox_role = vz.lattice_bonds(block(4, 4, 3))
+    assert len(a) == 3 * 4 * 3 + 4 * 3 * 3 + 4 * 4 * 2 == 104
+    cells = block(4, 4, 3)
+    for e in range(len(a)):
+        d = cells[b[e]] - cells[a[e]]
+        assert d[axis[e]] == 1 and np.abs(d).sum() == 1
+        assert vox_bond[a[e], 2 * axis[e]] == e and vox_bond[b[e], 2 * axis[e] + 1] == e
+
+
+def test_resting_block_stays_at_rest():
+    """A passive 4 x 4 x 3 block settles under gravity and then stays put: no drift, no jitter."""
+    w = vz.VoxelyzeWorld(block(4, 4, 3), vz.VoxelyzeParams(**PASSIVE))
+    w.run_until(1.0)
+    c0 = w.centre()[:, 0].copy()
+    w.run_until(2.0)
+    c1 = w.centre()[:, 0]
+    assert np.abs(c1[:2] - c0[:2]).max() < 1e-9                 # no lateral drift (m)
+    assert abs(c1[2] - c0[2]) < 1e-8
+    assert np.abs(w.velocity()).max() < 1e-6                      # residual speed (m/s)
+    # the sag: bottom voxels carry two layers, the floor the whole body
+    assert 0.0 < c0[2] < 0.015
+
+
+def test_energy_never_grows_without_actuation():
+    """Drop a passive 2 x 2 x 2 block from 5 mm: kinetic + potential + floor + bond energy
+    never exceeds its initial value."""
+    w = vz.VoxelyzeWorld(block(2, 2, 2), vz.VoxelyzeParams(**PASSIVE))
+    w.pos[2] += 0.005
+    e0 = w.energy()["total"][0]
+    worst = -np.inf
+    for _ in range(400):                                          # 0.5 s
+        w.run(5)
+        worst = max(worst, w.energy()["total"][0])
+    assert worst <= e0 + 1e-12 * abs(e0)
+    assert w.energy()["kinetic"][0] < 1e-6                        # and it has come to rest
+
+
+def test_single_bond_frequency_matches_axial_stiffness():
+    """Two free voxels on one bond, undamped: they oscillate at sqrt(2 E A / L / m)."""
+    p = vz.VoxelyzeParams(gravity=0.0, floor=False, bond_damping=0.0, slow_damping=0.0, **PASSIVE)
+    w = vz.VoxelyzeWorld(np.array([(0, 0, 0), (1, 0, 0)]), p)
+    w.pos[0, 1] += 1e-5
+    u = []
+    for _ in range(4000):
+        w.run(1)
+        u.append(w.pos[0, 1, 0] - w.pos[0, 0, 0] - 0.01)
+    u = np.array(u)
+    up = np.flatnonzero((u[:-1] < 0) & (u[1:] >= 0))
+    period = (up[-1] - up[0]) / (len(up) - 1) * w.dt
+    omega = np.sqrt(2 * p.young * p.lattice_dim / p.mass)
+    assert 2 * np.pi / period == pytest.approx(omega, rel=2e-3)
+    assert np.abs(u).max() == pytest.approx(1e-5, rel=1e-3)      # no growth without damping
+
+
+def test_single_bond_static_stiffness():
+    """Pull the two voxels apart with +-F (damped): the bond stretches F / (E A / L)."""
+    p = vz.VoxelyzeParams(gravity=0.0, floor=False, **PASSIVE)
+    w = vz.VoxelyzeWorld(np.array([(0, 0, 0), (1, 0, 0)]), p)
+    F = 1.0
+    w.ext_force[0, 0] = -F
+    w.ext_force[0, 1] = F
+    w.run_until(1.0)
+    stretch = w.pos[0, 1, 0] - w.pos[0, 0, 0] - 0.01
+    assert stretch == pytest.approx(F / (p.young * p.lattice_dim), rel=1e-6)
+
+
+@pytest.mark.parametrize("n", [3, 5])
+def test_cantilever_tip_deflection_euler_bernoulli(n):
+    """A chain of n voxels clamped at voxel 0, under its own weight: the tip deflection of
+    Euler-Bernoulli beams with the voxels' weights at the nodes, sum P x_j^2 (3 x_n - x_j) / (6 E I)."""
+    p = vz.VoxelyzeParams(floor=False, density=1e3, **PASSIVE)   # 1 g voxels: a small deflection
+    cells = np.array([(i, 0, 0) for i in range(n)])
+    fixed = np.zeros(n, bool)
+    fixed[0] = True
+    w = vz.VoxelyzeWorld(cells, p, fixed=fixed)
+    w.run_until(3.0)
+    L, E = p.lattice_dim, p.young
+    EI = E * L ** 4 / 12
+    P = p.mass * 9.81
+    x = L * np.arange(1, n)
+    expected = (P * x ** 2 * (3 * x[-1] - x)).sum() / (6 * EI)
+    tip = w.pos[2, -1, 0] - 0.5 * L
+    assert -tip == pytest.approx(expected, rel=0.01)
+    assert np.abs(w.velocity()).max() < 1e-6
+
+
+def test_friction_sticks_below_and_slides_above_mu_n():
+    p = vz.VoxelyzeParams(**PASSIVE)
+    w = vz.VoxelyzeWorld(np.array([(0, 0, 0)]), p, n_lanes=2)
+    w.run_until(0.5)                                              # settle onto the floor
+    weight = p.mass * 9.81
+    w.ext_force[0, 0, 0] = 0.95 * p.mu_static * weight           # lane 0: below mu_s N
+    w.ext_force[0, 0, 1] = 1.05 * p.mu_static * weight           # lane 1: above
+    x0 = w.pos[0, 0].copy()
+    t0 = w.t
+    w.run_until(t0 + 0.2)
+    moved = w.pos[0, 0] - x0
+    assert moved[0] == 0.0                                        # static friction holds exactly
+    # sliding: m dv/dt = F - mu_d N - c v, with Voxelyze's slow damping c = 0.01 * 2 sqrt(m E L)
+    T = w.t - t0
+    a = (1.05 * p.mu_static - p.mu_dynamic) * 9.81
+    k = p.slow_damping * 2 * np.sqrt(p.mass * p.young * p.lattice_dim) / p.mass
+    expected = a / k * (T - (1 - np.exp(-k * T)) / k)
+    assert moved[1] == pytest.approx(expected, rel=0.01)
+
+
+def _random_gaits(n, seed):
+    rng = np.random.default_rng(seed)
+    cells = block(4, 4, 3)
+    sizes = np.maximum(0.25, 1 + 0.75 * rng.uniform(-1, 1, (len(cells), n)))
+    phases = rng.uniform(-1, 1, (len(cells), n))
+    return cells, sizes, phases
+
+
+def test_bit_identical_across_batch_sizes():
+    cells, sizes, phases = _random_gaits(7, 3)
+    dt = vz.VoxelyzeParams().dt()
+    results = {}
+    for lanes in ([0], [0, 1, 2], list(range(7))):
+        w = vz.VoxelyzeWorld(cells, vz.VoxelyzeParams(), n_lanes=len(lanes), sizes=sizes[:, lanes],
+                             phases=phases[:, lanes], dt=dt)
+        w.run(2500)                                               # past the start of actuation
+        results[len(lanes)] = (w.pos.copy(), w.quat.copy(), w.linmom.copy())
+    for k in (3, 7):
+        for a, b in zip(results[1], results[k]):
+            assert np.array_equal(a[..., 0], b[..., 0])
+    for a, b in zip(results[3], results[7]):
+        assert np.array_equal(a, b[..., :3])
+
+
+def test_lanes_with_different_mass_are_independent():
+    """A lane's result does not depend on the other lanes' morphology (same dt)."""
+    cells, sizes, phases = _random_gaits(2, 4)
+    dt = vz.VoxelyzeParams(mass_factor=0.1).dt()
+    heavy = vz.VoxelyzeWorld(cells, [vz.VoxelyzeParams(), vz.VoxelyzeParams(mass_factor=0.1)], sizes=sizes,
+                             phases=phases, dt=dt)
+    alone = vz.VoxelyzeWorld(cells, vz.VoxelyzeParams(), sizes=sizes[:, :1], phases=phases[:, :1], dt=dt)
+    heavy.run(500)
+    alone.run(500)
+    assert np.array_equal(heavy.pos[..., 0], alone.pos[..., 0])
+
+
+def test_self_collision_repels_with_axial_stiffness():
+    """Two unbonded voxels 1.4 L apart overlap their 0.75 (s1 + s2) spheres by 0.1 L: E L x 0.1 L apart."""
+    p = vz.VoxelyzeParams(gravity=0.0, floor=False, **PASSIVE)
+    w = vz.VoxelyzeWorld(np.array([(0, 0, 0), (2, 0, 0)]), p)
+    assert list(zip(w.col_a, w.col_b)) == [(0, 1)]
+    w.pos[0, 1] = w.pos[0, 0] + 1.4 * p.lattice_dim
+    w.run(1)
+    f = p.young * p.lattice_dim * 0.1 * p.lattice_dim
+    assert w.col_force[0, 1, 0] == pytest.approx(f, rel=1e-9)
+    assert w.col_force[0, 0, 0] == pytest.approx(-f, rel=1e-9)
+    off = vz.VoxelyzeWorld(np.array([(0, 0, 0), (2, 0, 0)]), replace_params(p, self_collisions=False))
+    off.pos[0, 1] = off.pos[0, 0] + 1.4 * p.lattice_dim
+    off.run(1)
+    assert np.abs(off.linmom).max() == 0.0
+
+
+def replace_params(p, **kw):
+    from dataclasses import replace
+    return replace(p, **kw)
+
+
+def test_collision_candidates_of_the_robot():
+    """4 x 4 x 3: the 44 surface voxels, pairs more than 3 bonds apart."""
+    cells = block(4, 4, 3)
+    a, b, axis, vox_bond, vox_role = vz.lattice_bonds(cells)
+    ca, cb = vz.collision_pairs(vox_bond, a, b)
+    surface = (vox_bond < 0).any(axis=1)
+    assert surface.sum() == 44
+    manhattan = np.abs(cells[ca] - cells[cb]).sum(axis=1)
+    expected = sum(1 for i, j in itertools.combinations(np.flatnonzero(surface), 2)
+                   if np.abs(cells[i] - cells[j]).sum() > 3)
+    assert (manhattan > 3).all() and len(ca) == expected
