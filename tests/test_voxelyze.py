@@ -203,3 +203,38 @@ def test_collision_candidates_of_the_robot():
     expected = sum(1 for i, j in itertools.combinations(np.flatnonzero(surface), 2)
                    if np.abs(cells[i] - cells[j]).sum() > 3)
     assert (manhattan > 3).all() and len(ca) == expected
+
+
+def _kriegman_random_gait(rng):
+    """A random evo genotype as evosoro draws it (DirectEncoding, uniform in [-1, 1], sizes
+    mirrored by enforce_symmetry), as Kriegman's (X, Y, Z) arrays."""
+    s = rng.uniform(-1, 1, (4, 4, 3))
+    s[:2] = s[::-1][:2]
+    p = rng.uniform(-1, 1, (4, 4, 3))
+    return s, p
+
+
+def test_reproduces_voxelyze_final_dist_y():
+    """Two random evo gaits through the real Voxelyze 0.9 (built from Kriegman's sources, fed the
+    VXA evosoro writes for Evo.py) printed finalDistY -0.0764827 and 0.708775 voxels (the second
+    folds the body and needs self-collision).  Our port reproduces both to their printed digits."""
+    g0 = _kriegman_random_gait(np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    for _ in range(8):
+        g7 = _kriegman_random_gait(rng)
+    sizes, phases = [], []
+    for s, p in (g0, g7):
+        sizes.append(np.maximum(0.25, 1 + 0.75 * s).transpose(2, 1, 0).ravel())
+        phases.append(p.transpose(2, 1, 0).ravel())
+    out = vz.run_evo_gaits(np.array(sizes).T, np.array(phases).T)
+    assert out["steps"] == 42149
+    final_dist_y = out["distance"] * 4
+    assert final_dist_y[0] == pytest.approx(-0.0764827, abs=1e-6)
+    assert final_dist_y[1] == pytest.approx(0.708775, abs=1e-5)
+    assert not out["rolled"].any()
+
+
+def test_from_lattice_order_is_kriegmans_frame():
+    lattice = np.array(list(itertools.product(range(4), range(4), range(3))))   # (x fwd, y lat, z)
+    his = vz.from_lattice_order(lattice.T).T
+    assert np.array_equal(his[:, [1, 0, 2]], vz.kriegman_cells())

@@ -780,3 +780,84 @@ class VoxelyzeWorld:
         """(B,) angle of voxel b - voxel a in the plane of two world axes (for counting turns)."""
         d = self.pos[:, b] - self.pos[:, a]
         return np.arctan2(d[plane[1]], d[plane[0]])
+
+
+# ---------------------------------------------------------------------------
+# Kriegman's evaluation
+# ---------------------------------------------------------------------------
+
+KRIEGMAN_SHAPE = (4, 4, 3)           # his (X lateral, Y forward, Z up)
+SETTLE_TIME = 0.5                     # InitCmTime
+EPISODE_TIME = 10.5                   # StopConditionValue
+BODY_LENGTH_VOXELS = 4                # plot_main.py: finalDistY / 4
+
+
+def kriegman_cells(shape=KRIEGMAN_SHAPE) -> np.ndarray:
+    """(N, 3) cells (X, Y, Z) in Voxelyze's voxel order (X fastest, then Y, then Z)."""
+    X, Y, Z = shape
+    return np.array([(x, y, z) for z in range(Z) for y in range(Y) for x in range(X)], dtype=np.int64)
+
+
+def from_lattice_order(values, shape=KRIEGMAN_SHAPE) -> np.ndarray:
+    """Per-voxel values (..., N) in ``devoevo_gym.robots.voxel``'s lattice order (x forward
+    slowest, y lateral, z up fastest) -> Voxelyze's order on Kriegman's cells: his (X, Y, Z)
+    is the lattice's (y, x, z)."""
+    X, Y, Z = shape
+    values = np.asarray(values)
+    out = np.empty_like(values)
+    for x in range(Y):                 # lattice x = his Y
+        for y in range(X):             # lattice y = his X
+            for z in range(Z):
+                out[..., y + X * x + X * Y * z] = values[..., (x * X + y) * Z + z]
+    return out
+
+
+def run_evo_gaits(sizes, phases, final_sizes=None, final_phases=None, params=None, dt=None,
+                  turn_every=0.01) -> dict:
+    """Kriegman's evaluation of B gaits: Voxelyze from rest, prenatal growth to 0.25 s, settle
+    to 0.5 s, actuation (and evo-devo growth, if ``final_*`` are given) to 10.5 s.
+
+    :param sizes, phases: (N, B) size factors (max(0.25, 1 + 0.75 v)) and phases (cycles) in
+        Voxelyze's voxel order on :func:`kriegman_cells` (see :func:`from_lattice_order`).
+    :param params: one :class:`VoxelyzeParams` per lane or one for all (default Kriegman's).
+    :returns: ``distance`` (finalDistY / 4, body lengths, from the first step past 0.5 s to the
+        first past 10.5 s), ``revolutions`` (turns of the back-to-front axis in the forward-up
+        plane; negative: rolling forward), ``rolled`` (>= 2 turns), ``finite``; ``fitness`` is
+        ``distance`` (0 where the simulation diverged).
+    """
+    sizes = np.asarray(sizes, dtype=np.float64)
+    B = sizes.shape[1]
+    if params is None:
+        params = VoxelyzeParams()
+    evo_devo = final_sizes is not None or final_phases is not None
+    if isinstance(params, VoxelyzeParams):
+        params = [params] * B
+    if evo_devo:
+        params = [replace(p, growth_start=SETTLE_TIME, growth_time=EPISODE_TIME - SETTLE_TIME) for p in params]
+    cells = kriegman_cells()
+    w = VoxelyzeWorld(cells, params, sizes=sizes, phases=phases, final_sizes=final_sizes,
+                      final_phases=final_phases, dt=dt)
+    front, back = cells[:, 1] == cells[:, 1].max(), cells[:, 1] == 0
+
+    def angle():
+        d = w.pos[:, front].mean(axis=1) - w.pos[:, back].mean(axis=1)
+        return np.arctan2(d[2], d[1])
+
+    w.run_until(SETTLE_TIME)
+    y0 = w.centre()[1].copy()
+    a_prev = angle()
+    turns = np.zeros(B)
+    t = SETTLE_TIME
+    while t < EPISODE_TIME:
+        t = min(EPISODE_TIME, t + turn_every)
+        w.run_until(t)
+        a = angle()
+        turns += np.angle(np.exp(1j * (a - a_prev)))
+        a_prev = a
+    lattice = w.params[0].lattice_dim
+    distance = (w.centre()[1] - y0) / lattice / BODY_LENGTH_VOXELS
+    finite = np.isfinite(w.pos).all(axis=(0, 1)) & (np.abs(w.pos) < 1e6).all(axis=(0, 1))
+    distance = np.where(finite, distance, 0.0)
+    revolutions = np.where(finite, turns / (2 * np.pi), 0.0)
+    return {"fitness": distance, "distance": distance, "revolutions": revolutions,
+            "rolled": np.abs(revolutions) >= 2.0, "finite": finite, "steps": w.steps, "dt": w.dt}
