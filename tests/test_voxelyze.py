@@ -238,3 +238,16 @@ def test_from_lattice_order_is_kriegmans_frame():
     lattice = np.array(list(itertools.product(range(4), range(4), range(3))))   # (x fwd, y lat, z)
     his = vz.from_lattice_order(lattice.T).T
     assert np.array_equal(his[:, [1, 0, 2]], vz.kriegman_cells())
+
+
+def test_reproduces_voxelyze_evo_devo():
+    """An evo-devo gait (start and end sizes and phases, interpolated over 0.5-10.5 s): the real
+    Voxelyze printed finalDistY -0.784069 voxels."""
+    rng = np.random.default_rng(11)
+    s0, s1, p0, p1 = (rng.uniform(-1, 1, (4, 4, 3)) for _ in range(4))
+    s0[:2] = s0[::-1][:2]
+    s1[:2] = s1[::-1][:2]
+    order = lambda a: a.transpose(2, 1, 0).ravel()[:, None]        # noqa: E731
+    size = lambda v: np.maximum(0.25, 1 + 0.75 * order(v))          # noqa: E731
+    out = vz.run_evo_gaits(size(s0), order(p0), final_sizes=size(s1), final_phases=order(p1))
+    assert out["distance"][0] * 4 == pytest.approx(-0.784069, abs=1e-5)
