@@ -91,7 +91,8 @@ def test_single_bond_static_stiffness():
     w.ext_force[0, 0] = -F
     w.ext_force[0, 1] = F
     w.run_until(1.0)
-    stretch = w.pos[0, 1, 0] - w.pos[0, 0, 0] - 0.01
+    rest = 0.5 * (w.scale[0, 0] + w.scale[1, 0])       # float32(0.01): Voxelyze stores sizes in float32
+    stretch = w.pos[0, 1, 0] - w.pos[0, 0, 0] - rest
     assert stretch == pytest.approx(F / (p.young * p.lattice_dim), rel=1e-6)
 
 

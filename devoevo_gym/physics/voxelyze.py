@@ -79,6 +79,7 @@ DISCARD_ANGLE_RAD = 1e-7
 W_THRESH_ACOS2SQRT = 0.9988
 SLTHRESH_ACOS2SQRT = 1.0 - W_THRESH_ACOS2SQRT * W_THRESH_ACOS2SQRT
 PI = 3.14159265358979
+COS_PI_DISCARD = float(np.cos(PI - DISCARD_ANGLE_RAD))
 
 _LANE_FIELDS = ("mass", "inv_mass", "inv_inertia", "side", "young", "a1", "a2", "b1", "b2", "b3",
                 "c_a1m", "c_a2i", "c_b1m", "c_b2fm", "c_b3i", "c_mes", "c_ies", "k_floor", "gravity",
@@ -187,7 +188,13 @@ def _rotvec(w, x, y, z):
 
 @njit(cache=True, inline="always")
 def _to_pos_x(px, py, pz):
-    """The quaternion that turns (px, py, pz) onto +x (Vec3D.h FromAngleToPosX)."""
+    """The quaternion that turns (px, py, pz) onto +x (Vec3D.h FromAngleToPosX).
+
+    Voxelyze takes theta = acos(n_x) of the unit vector n and builds the quaternion from
+    cos(theta / 2), sin(theta / 2) and the axis (0, n_z, -n_y) / |(n_y, n_z)|.  The same
+    quaternion without trigonometry: w = cos(theta / 2) = sqrt((1 + n_x) / 2) and
+    sin(theta / 2) / |(n_y, n_z)| = 1 / (2 w).
+    """
     if px == 0.0 and py == 0.0 and pz == 0.0:
         return 1.0, 0.0, 0.0, 0.0
     yx = py / px
@@ -196,14 +203,13 @@ def _to_pos_x(px, py, pz):
         y = 0.5 * zx
         z = -0.5 * yx
         return 1.0 + 0.5 * (-y * y - z * z), 0.0, y, z
-    n = np.sqrt(px * px + py * py + pz * pz)
-    nx, ny, nz = px / n, py / n, pz / n
-    theta = np.arccos(nx)
-    if theta > PI - DISCARD_ANGLE_RAD:
+    inv_n = 1.0 / np.sqrt(px * px + py * py + pz * pz)
+    nx = px * inv_n
+    if nx < COS_PI_DISCARD:                  # theta > pi - DISCARD_ANGLE_RAD: half a turn about y
         return 0.0, 0.0, 1.0, 0.0
-    inv = 1.0 / np.sqrt(nz * nz + ny * ny)
-    s = np.sin(0.5 * theta)
-    return np.cos(0.5 * theta), 0.0, nz * inv * s, -ny * inv * s
+    w = np.sqrt(0.5 * (1.0 + nx))
+    h = 0.5 / w
+    return w, 0.0, pz * inv_n * h, -py * inv_n * h
 
 
 @njit(cache=True, inline="always")
@@ -551,16 +557,21 @@ def _voxel_pass(vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom, scal
                 quat[1, i, b] = qx
                 quat[2, i, b] = qy
                 quat[3, i, b] = qz
-            # the voxel's scale: prenatal growth, in-life development, actuation, limits
-            s0 = size0[i, b]
-            pre = c_pre * (s0 - 1.0)
-            dev = k_dev * (size1[i, b] / s0 - 1.0)
+            # the voxel's scale: prenatal growth, in-life development, actuation, limits.  Voxelyze
+            # keeps a voxel's start and end sizes (in m), phases and current size in float32
+            # members (VXS_Voxel.h): rounded alike here, or chaotic gaits drift from its runs.
+            s0 = np.float32(size0[i, b] * L)
+            s1 = np.float32(size1[i, b] * L)
+            pre = c_pre * (s0 / L - 1.0)
+            dev = k_dev * (np.float32(s1 / s0) - 1.0)
             grown = (1.0 + pre) * (1.0 + dev)
             ctrl = 0.0
             if actuate:
-                ph = phase0[i, b] + k_dev * (phase1[i, b] - phase0[i, b])
+                ph0 = np.float32(phase0[i, b])
+                ph = ph0 + k_dev * np.float32(np.float32(phase1[i, b]) - ph0)
                 ctrl = (lane[19, b] * np.sin(TWO_PI_F * (t / lane[21, b] + ph))) * lane[20, b]
-                sig = ((grown - 1.0) / growth_amp + 1.0) * 0.5      # "adjust actuation relative to size"
+                current = np.float32(grown * L)
+                sig = ((current / L - 1.0) / growth_amp + 1.0) * 0.5      # "adjust actuation relative to size"
                 ctrl = ctrl * (0.5 if sig > 0.5 else sig) * 2.0
             new = ctrl * L + grown * L
             last_s = scale[i, b]
