@@ -65,7 +65,7 @@ def cmd_evolve(args) -> int:
         tasks = experiment.condition_tasks(out, args.schedule, args.generations, experiment.parse_seeds(args.seeds),
                                            args.population, args.optimizer, args.checkpoint_every,
                                            episode_time=args.episode_time, env_id=args.env, encoding=args.encoding,
-                                           solver=args.solver)
+                                           solver=args.solver, model=args.model)
         dirs = [out]
     figure = experiment.evolve(tasks, dirs, out, executor=args.executor, workers=args.workers,
                                address=args.address, quiet=args.quiet, threads=args.threads,
@@ -176,6 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="a gait env: DevoEvo/StarfishGait-v0, DevoEvo/VoxelGait-v0, or module:ID / "
                              "path/to/file.py:ID for one that module registers")
     evolve.add_argument("--encoding", choices=["evo", "evo-devo"], help="voxel genotype encoding")
+    evolve.add_argument("--model", choices=["lattice", "voxelyze"],
+                        help="voxel robot dynamics: lattice (default, fast) or voxelyze (Kriegman's Voxelyze, "
+                             "ported; ~10x the cost)")
     evolve.add_argument("--solver", help="physics solver: converged (default) or paper (the authors' literal "
                                          "5 ms step of 5 sweeps, which creates energy in light and stiff robots)")
     evolve.add_argument("--workers", type=_positive_int, default=1, help="parallel runs")

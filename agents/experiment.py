@@ -79,12 +79,13 @@ def _check_env(env_id: str) -> None:
 
 def condition_tasks(out, schedule, generations, seeds, population=None, optimizer="mu-lambda",
                     checkpoint_every=50, condition=None, optimizer_kwargs=None, episode_time=None,
-                    env_id=DEFAULT_ENV, encoding=None, solver=None):
+                    env_id=DEFAULT_ENV, encoding=None, solver=None, model=None):
     """The (RunConfig, run_dir) of every seed of one condition.
 
     :param population: the optimiser's ``--population`` text (mu-lambda ``5+15``, afpo ``30``,
         cma ``20``); None for the optimiser's default.
     :param solver: the physics solver (default ``"converged"``; ``"paper"`` for the literal setting).
+    :param model: the voxel robot's dynamics (``"lattice"``, the default, or ``"voxelyze"``).
     :param schedule: a schedule (:mod:`devoevo_gym.development`) or its string, ``evo-devo:SIZE``
         for the paper's evo-devo included (growth within episodes, none across generations,
         the last 50 generations re-evaluated on the adult robot: see :class:`RunConfig`).
@@ -96,6 +97,8 @@ def condition_tasks(out, schedule, generations, seeds, population=None, optimize
     env_kwargs = {} if episode_time is None else {"episode_time": float(episode_time)}
     if encoding is not None:
         env_kwargs["encoding"] = encoding
+    if model is not None:
+        env_kwargs["model"] = model
     return [(RunConfig(seed=s, generations=generations, schedule=schedule, optimizer=optimizer,
                        optimizer_kwargs=kwargs, checkpoint_every=checkpoint_every, condition=name,
                        env_id=env_id, env_kwargs=env_kwargs, solver=solver or DEFAULT_SOLVER),
@@ -103,7 +106,7 @@ def condition_tasks(out, schedule, generations, seeds, population=None, optimize
 
 
 EXPERIMENT_SETTINGS = {"out", "generations", "seeds", "population", "optimizer", "checkpoint_every",
-                       "episode_time", "env", "encoding", "solver", "conditions"}
+                       "episode_time", "env", "encoding", "model", "solver", "conditions"}
 
 
 def load_experiment(path) -> dict:
@@ -145,7 +148,7 @@ def experiment_tasks(spec: dict, out=None):
         tasks += condition_tasks(out / name, schedule, int(spec["generations"]), seeds, spec.get("population"),
                                  spec.get("optimizer", "mu-lambda"), int(spec.get("checkpoint_every", 50)), name,
                                  episode_time=spec.get("episode_time"), env_id=spec.get("env", DEFAULT_ENV),
-                                 encoding=spec.get("encoding"), solver=solver)
+                                 encoding=spec.get("encoding"), solver=solver, model=spec.get("model"))
         dirs.append(out / name)
     # seed by seed (conditions in file order within a seed): an experiment stopped part-way
     # holds complete paired seeds rather than all of one condition and none of the other

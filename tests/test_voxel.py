@@ -445,3 +445,56 @@ def test_random_voxel_gaits_rank_as_the_reference_does():
     reference = v.random_voxel_gaits(v.VOXEL_REFERENCE, light, "evo", 24, seed=4)["fitness"]
     ours = v.random_voxel_gaits("converged", light, "evo", 24, seed=4)["fitness"]
     assert stats.spearmanr(ours, reference)[0] >= 0.8
+
+
+@pytest.mark.slow
+def test_the_voxelyze_model_through_the_gait_envs_and_the_runner(tmp_path):
+    """model="voxelyze": the env gives the port's own result lane by lane (and a single env the
+    vector's), maps mass, stiffness and gravity onto Voxelyze's settings, refuses what it cannot
+    mean, and a short AFPO run on it resumes with identical records."""
+    import gymnasium as gym
+    import pandas as pd
+
+    from agents import records
+    from agents.runner import RunConfig, run_evolution
+    from devoevo_gym.physics import voxelyze as vz
+
+    g = np.random.default_rng(3).random((2, 72)).astype(np.float32)
+    vec = gym.make_vec("DevoEvo/VoxelGait-v0", num_envs=2, model="voxelyze")
+    vec.unwrapped.set_morphology(Morphology(mass=0.5), indices=[1])
+    vec.reset(seed=0)
+    _, fitness, _, _, info = vec.step(g)
+    genes = voxel.decode(g.astype(np.float64))
+    sizes, phases = (vz.from_lattice_order(genes[k]).T for k in ("size_start", "phase_start"))
+    direct = vz.run_evo_gaits(sizes, phases, params=[vz.VoxelyzeParams(), vz.VoxelyzeParams(mass_factor=0.5)])
+    assert np.array_equal(fitness, direct["fitness"]) and np.array_equal(info["revolutions"], direct["revolutions"])
+    single = gym.make("DevoEvo/VoxelGait-v0", model="voxelyze", morphology=Morphology(mass=0.5))
+    single.reset(seed=0)
+    assert single.step(g[1])[1] == fitness[1]
+    # the morphology's meaning, and what the model refuses
+    p = voxel.voxelyze_params(Morphology(mass=0.1, stiffness=2.0, gravity=0.5))
+    assert (p.mass_factor, p.young, p.gravity) == (0.1, 1e7, -9.81 * 0.5)
+    with pytest.raises(ValueError, match="not size"):
+        voxel.voxelyze_params(Morphology(size=0.5))
+    with pytest.raises(ValueError, match="lattice model only"):
+        gym.make("DevoEvo/VoxelGait-v0", model="voxelyze", solver="paper")
+    with pytest.raises(ValueError, match="does not render"):
+        gym.make("DevoEvo/VoxelGait-v0", model="voxelyze", render_mode="rgb_array")
+    with pytest.raises(ValueError, match="unknown voxel model"):
+        gym.make("DevoEvo/VoxelGait-v0", model="beams")
+    # a run on it: killed at generation 2, after generation 1's checkpoint, resumed: the same records
+    config = RunConfig(seed=1, generations=2, env_id="DevoEvo/VoxelGait-v0", optimizer="afpo",
+                       optimizer_kwargs={"population": 2, "rate_groups": voxel.rate_groups()},
+                       env_kwargs={"model": "voxelyze"}, checkpoint_every=1, schedule="mass:0.25@2")
+    whole = records.load_records(run_evolution(config, tmp_path / "whole"))
+
+    def killed(generation, best, evaluations):
+        if generation == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_evolution(config, tmp_path / "killed", on_generation=killed)
+    resumed = records.load_records(run_evolution(config, tmp_path / "killed"))
+    assert whole.groupby("generation").size().tolist() == [2, 5]           # AFPO: 2, then 2 N + 1
+    assert set(whole["mass"]) == {0.25, 1.0}
+    pd.testing.assert_frame_equal(whole.drop(columns="condition"), resumed.drop(columns="condition"))

@@ -64,19 +64,23 @@ class VoxelGaitEnv(GaitEnv):
     | morphology | adult   | coefficients; the paper's devo-evo develops ``mass`` |
     | render_mode | None   | "rgb_array" or "human"                    |
     | solver     | "converged" | 8 substeps of 5 sweeps; or "paper" (one 2 ms step of 5 sweeps) |
+    | model      | "lattice" | the dynamics: "lattice" (one particle a voxel, the soft-constraint engine) or "voxelyze" (the port of Voxelyze's voxels and beams, as Kriegman ran it: docs/voxelyze.md; ~10x the cost, no rendering yet, no ``solver``) |
 
     ## Vectorized environment
     ``gym.make_vec("DevoEvo/VoxelGait-v0", num_envs=N)``: :class:`VoxelGaitVectorEnv`,
     the N robots in one kernel call per step, each lane the result of the single env.
 
     ## Version History
-    * v0: initial version.
+    * v0: initial version; ``model="voxelyze"`` added in 0.4.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": GAIT_FPS}
 
-    def __init__(self, encoding: str = "evo", morphology=None, render_mode=None, solver=None):
-        super().__init__(VoxelRobot(solver, encoding), morphology, render_mode)
+    def __init__(self, encoding: str = "evo", morphology=None, render_mode=None, solver=None,
+                 model: str = "lattice"):
+        if model != "lattice" and render_mode is not None:
+            raise ValueError(f"model={model!r} does not render yet: render with model='lattice'")
+        super().__init__(VoxelRobot(solver, encoding, model), morphology, render_mode)
 
 
 class VoxelGaitVectorEnv(GaitVectorEnv):
@@ -86,8 +90,9 @@ class VoxelGaitVectorEnv(GaitVectorEnv):
 
     metadata = {"render_modes": [], "render_fps": GAIT_FPS, "autoreset_mode": AutoresetMode.SAME_STEP}
 
-    def __init__(self, num_envs: int = 1, encoding: str = "evo", morphology=None, render_mode=None, solver=None):
-        super().__init__(VoxelRobot(solver, encoding), num_envs, morphology, render_mode)
+    def __init__(self, num_envs: int = 1, encoding: str = "evo", morphology=None, render_mode=None, solver=None,
+                 model: str = "lattice"):
+        super().__init__(VoxelRobot(solver, encoding, model), num_envs, morphology, render_mode)
 
 
 class VoxelEnv(ClosedLoopEnv):

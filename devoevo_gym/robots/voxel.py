@@ -393,11 +393,49 @@ def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> GaitResult:
     return GaitResult.measure(world, x0, angle0, VoxelRobot.metres_per_unit, VoxelRobot.rolling_revolutions)
 
 
+#: the voxel robot's dynamics: "lattice", one particle a voxel in the shared soft-constraint
+#: engine (fast, and not Voxelyze: docs/voxelyze.md, section 9), or "voxelyze", the batched port of
+#: Voxelyze's voxels and beams as Kriegman ran it (devoevo_gym.physics.voxelyze: gait by gait
+#: within 1e-5 body lengths of the real simulator, about 10x the lattice's cost)
+MODELS = ("lattice", "voxelyze")
+
+
+def voxelyze_params(morphology):
+    """Voxelyze's settings (Kriegman's VXA files) for a morphology: mass scales the density,
+    stiffness the Young's modulus, gravity the gravity; size is not developed in his robots."""
+    from devoevo_gym.physics import voxelyze
+
+    m = Morphology.coerce(morphology)
+    if m.size != 1.0:
+        raise ValueError(f"the voxelyze model develops mass, stiffness and gravity, not size (got size {m.size:g})")
+    base = voxelyze.VoxelyzeParams()
+    return voxelyze.VoxelyzeParams(young=base.young * m.stiffness, gravity=base.gravity * m.gravity,
+                                   mass_factor=m.mass)
+
+
+def run_voxelyze_gaits(morphologies, genes: dict) -> GaitResult:
+    """Kriegman's evaluation on the port of Voxelyze, one lane per morphology and row of ``genes``
+    (:func:`decode` output): distance finalDistY / 4 from 0.5 s to 10.5 s, in body lengths."""
+    from devoevo_gym.physics import voxelyze
+
+    evo_devo = not (np.array_equal(genes["size_start"], genes["size_end"])
+                    and np.array_equal(genes["phase_start"], genes["phase_end"]))
+    order = voxelyze.from_lattice_order
+    final = dict(final_sizes=order(genes["size_end"]).T, final_phases=order(genes["phase_end"]).T) if evo_devo else {}
+    result = voxelyze.run_evo_gaits(order(genes["size_start"]).T, order(genes["phase_start"]).T,
+                                    params=[voxelyze_params(m) for m in morphologies], **final)
+    return GaitResult(fitness=result["fitness"], distance=result["distance"], revolutions=result["revolutions"],
+                      rolled=np.abs(result["revolutions"]) >= VoxelRobot.rolling_revolutions,
+                      finite=result["finite"])
+
+
 class VoxelRobot(Robot):
     """The voxel robot as its envs see it (:mod:`devoevo_gym.robots.base`); no motor noise.
 
-    :param solver: the physics solver (``"converged"`` means :data:`CONVERGED_SOLVER`).
+    :param solver: the lattice model's solver (``"converged"`` means :data:`CONVERGED_SOLVER`).
     :param encoding: the gait genotype, ``"evo"`` or ``"evo-devo"``.
+    :param model: its gait dynamics, ``"lattice"`` or ``"voxelyze"`` (:data:`MODELS`); the
+        closed-loop env and rendering use the lattice.
     """
 
     name = "voxel"
@@ -421,9 +459,15 @@ class VoxelRobot(Robot):
     def gene_groups(cls, encoding=None):
         return rate_groups() if encoding is None else rate_groups(encoding)
 
-    def __init__(self, solver=None, encoding: str = "evo"):
+    def __init__(self, solver=None, encoding: str = "evo", model: str = "lattice"):
+        if model not in MODELS:
+            raise ValueError(f"unknown voxel model {model!r}; use one of {MODELS}")
+        if model == "voxelyze" and self.resolve_solver(solver) is not CONVERGED_SOLVER:
+            raise ValueError("the voxelyze model integrates as Voxelyze does (explicit, DtFrac 0.35 of its "
+                             "stable step): solver= other than 'converged' applies to the lattice model only")
         self.genes = n_genes(encoding)
         self.encoding = encoding
+        self.model = model
         super().__init__(solver, motor_noise=False)
 
     @property
@@ -432,6 +476,10 @@ class VoxelRobot(Robot):
 
     def run_gaits(self, morphologies, genotypes, keys, on_frame=None) -> GaitResult:
         genes = decode(genotypes, self.encoding)
+        if self.model == "voxelyze":
+            if on_frame is not None:
+                raise ValueError("the voxelyze model does not render yet: render with model='lattice'")
+            return run_voxelyze_gaits(morphologies, genes)
         on_chunk = None
         if on_frame is not None:
             def on_chunk(world):
