@@ -4,10 +4,30 @@ Every run is deterministic given its config, so the executor and the number
 of workers change how long an experiment takes, never its records.  Progress
 is read from the run folders (``_progress.json``), the same way for every
 executor, including Ray workers on other machines sharing the folder.
+
+Faults on a Ray cluster (``tests/test_ray_faults.py`` measures each):
+
+- a node dies (preempted, killed) in the middle of a cohort: Ray runs the lost
+  task again on a node that is alive (up to :data:`RAY_TASK_RETRIES` times);
+  the task resumes each of its runs from its last checkpoint and the
+  experiment completes, with the records of an uninterrupted run.  When the
+  retries run out, the command ends with a one-line error naming the runs;
+  the same command resumes them.
+- the driver (the ``devoevo`` process) dies: Ray stops its tasks; the same
+  command resumes every run from its checkpoint.
+- a task that Ray gave up for lost may still be running (a node cut off from
+  the cluster, not dead): the run folder's lock (``flock``) keeps the retried
+  task out.  It waits up to :data:`LOCK_WAIT_S` for the lock, then reports the
+  run as being run by another process, and the same command, run again once
+  the stale task has ended, resumes it.  This holds on a shared file system
+  whose locks every node sees (NFS, CephFS, Lustre mounted with ``flock``);
+  on one whose ``flock`` is local to each node (NFS mounted ``local_lock=all``
+  or ``nolock``, most object-store FUSE mounts), nothing stops two writers.
 """
 
 from __future__ import annotations
 
+import fcntl
 import os
 import threading
 import time
@@ -25,6 +45,14 @@ POLL_S = 0.5
 # a World (benchmarks.engine: a batch of 64 costs ~0.7x a batch of 20 per evaluation; 256 no
 # better than 64, its arrays leave L2).  Records do not depend on it.
 COHORT_LANES = 64
+# Ray runs a task again when its worker or node dies (not when the run fails: that is an error
+# returned, not raised).  Each attempt resumes from the runs' checkpoints, so retries cost at
+# most ``checkpoint_every`` generations each; a task that crashes its worker every time (out of
+# memory, say) fails after this many.
+RAY_TASK_RETRIES = 10
+# A task waits this long for a run folder's lock: the process of a killed driver or a lost task
+# may hold it until Ray (or its parent watch) stops it.
+LOCK_WAIT_S = 60.0
 
 
 def _exit_with_parent(parent_pid: int) -> None:
@@ -39,10 +67,39 @@ def _exit_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-def _run_task(config_dicts: list, run_dirs: list, threads: int = 1) -> list:
+def _wait_for_locks(run_dirs, timeout: float) -> None:
+    """Wait up to ``timeout`` s in all for the run folders' locks to be free (a dying process of
+    an earlier attempt may hold one).  Only waits: :func:`run_cohort` takes the locks, and
+    reports a run whose lock is still held as being run by another process."""
+    deadline = time.monotonic() + timeout
+    for run_dir in run_dirs:
+        path = Path(run_dir) / records.LOCK
+        while path.exists():
+            with open(path, "a+") as handle:
+                try:
+                    fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break                   # free (closing the file releases it)
+                except OSError:
+                    pass
+            if time.monotonic() >= deadline:
+                return
+            time.sleep(0.25)
+
+
+def _run_task(config_dicts: list, run_dirs: list, threads: int = 1, lock_wait: float = 0.0) -> list:
     """Run one cohort in this process; returns each run's error or None."""
     set_threads(threads)
+    if lock_wait > 0:
+        _wait_for_locks(run_dirs, lock_wait)
     return run_cohort([(RunConfig.from_dict(c), d) for c, d in zip(config_dicts, run_dirs)])
+
+
+def _one_line(exc: BaseException) -> str:
+    """An error as one line: its first line, and the kind of error when the message does not say."""
+    text = next((line.strip() for line in str(exc).splitlines() if line.strip()), "")
+    if isinstance(exc, RunFolderError):
+        return text
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def cohorts(tasks, lanes: int = COHORT_LANES) -> list[list]:
@@ -194,8 +251,9 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
     finally:
         progress.close(done)
     if failures:
-        lines = "; ".join(f"{d}: {e}" for d, e in failures)
-        raise RunFolderError(f"{len(failures)} of {len(tasks)} runs failed: {lines}")
+        lines = "; ".join(f"{d}: {_one_line(e)}" for d, e in failures)
+        raise RunFolderError(f"{len(failures)} of {len(tasks)} runs failed: {lines} "
+                             f"(the others are done; run the same command again to resume these)")
     return [Path(d) for _, d in tasks]
 
 
@@ -214,8 +272,9 @@ def _run_ray(groups, workers, address, on_finished, on_poll, threads=1):
             ray.init(num_cpus=int(workers), include_dashboard=False, log_to_driver=False,
                      _node_ip_address="127.0.0.1")
     try:
-        remote = ray.remote(num_cpus=threads)(_run_task)
-        refs = {remote.remote([c.to_dict() for c, _ in cohort], [d for _, d in cohort], threads):
+        # a lost task (its worker or node died) runs again and resumes from the runs' checkpoints
+        remote = ray.remote(num_cpus=threads, max_retries=RAY_TASK_RETRIES, retry_exceptions=False)(_run_task)
+        refs = {remote.remote([c.to_dict() for c, _ in cohort], [d for _, d in cohort], threads, LOCK_WAIT_S):
                 [d for _, d in cohort] for cohort in groups}
         waiting = list(refs)
         while waiting:
