@@ -74,16 +74,17 @@ def _wait_for_locks(run_dirs, timeout: float) -> None:
     deadline = time.monotonic() + timeout
     for run_dir in run_dirs:
         path = Path(run_dir) / records.LOCK
-        while path.exists():
-            with open(path, "a+") as handle:
+        if not path.exists():
+            continue
+        with open(path, "a+") as handle:        # closing it releases the lock
+            while True:
                 try:
                     fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                    break                   # free (closing the file releases it)
+                    break
                 except OSError:
-                    pass
-            if time.monotonic() >= deadline:
-                return
-            time.sleep(0.25)
+                    if time.monotonic() >= deadline:
+                        return
+                    time.sleep(0.25)
 
 
 def _run_task(config_dicts: list, run_dirs: list, threads: int = 1, lock_wait: float = 0.0) -> list:
