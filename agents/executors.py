@@ -5,7 +5,7 @@ of workers change how long an experiment takes, never its records.  Progress
 is read from the run folders (``_progress.json``), the same way for every
 executor, including Ray workers on other machines sharing the folder.
 
-Faults on a Ray cluster (``tests/test_ray_faults.py`` measures each):
+Faults on a Ray cluster (``tests/test_ray_faults.py`` measures each on two nodes on localhost):
 
 - a node dies (preempted, killed) in the middle of a cohort: Ray runs the lost
   task again on a node that is alive (up to :data:`RAY_TASK_RETRIES` times);
@@ -13,16 +13,21 @@ Faults on a Ray cluster (``tests/test_ray_faults.py`` measures each):
   experiment completes, with the records of an uninterrupted run.  When the
   retries run out, the command ends with a one-line error naming the runs;
   the same command resumes them.
-- the driver (the ``devoevo`` process) dies: Ray stops its tasks; the same
-  command resumes every run from its checkpoint.
-- a task that Ray gave up for lost may still be running (a node cut off from
-  the cluster, not dead): the run folder's lock (``flock``) keeps the retried
-  task out.  It waits up to :data:`LOCK_WAIT_S` for the lock, then reports the
-  run as being run by another process, and the same command, run again once
-  the stale task has ended, resumes it.  This holds on a shared file system
-  whose locks every node sees (NFS, CephFS, Lustre mounted with ``flock``);
-  on one whose ``flock`` is local to each node (NFS mounted ``local_lock=all``
-  or ``nolock``, most object-store FUSE mounts), nothing stops two writers.
+- the driver (the ``devoevo`` process) dies, ``kill -9`` included: Ray stops
+  its tasks (within a second, measured); the same command resumes every run
+  from its checkpoint.
+- a node hangs instead (frozen, cut off): Ray gives its tasks up when the
+  driver's connection to them times out (over 3 minutes at Ray 2.61's
+  defaults) and runs them again, while the lost task may still be running.
+  The run folder's lock (``flock`` on ``_lock``) keeps the retried task out:
+  it waits up to :data:`LOCK_WAIT_S` for the lock, then reports the run as
+  being run by another process, and the same command, run again once the
+  lost task has ended, resumes it.  This holds on a shared file system whose
+  locks every node sees (NFS without ``nolock``/``local_lock``, CephFS,
+  Lustre mounted with ``flock``); where ``flock`` is local to each node,
+  nothing stops two writers.  NFSv4 also drops the locks of a client silent
+  for longer than its lease (90 s by default): a node that hangs longer and
+  then wakes writes on without its lock.
 """
 
 from __future__ import annotations

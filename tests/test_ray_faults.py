@@ -227,3 +227,15 @@ def test_the_driver_killed_the_same_command_resumes_every_run(head, worker, env,
     assert unfinished
     for run_dir, generation in unfinished.items():
         assert len(_starts(run_dir)) == 2 and _starts(run_dir)[-1] > generation, (run_dir, _starts(run_dir), generation)
+
+
+def test_a_lost_task_is_reported_on_one_line():
+    from ray.exceptions import WorkerCrashedError
+
+    from agents.executors import _one_line
+
+    line = _one_line(WorkerCrashedError())
+    assert "\n" not in line and line.startswith("WorkerCrashedError: ")
+    assert _one_line(RuntimeError("first\nsecond")) == "RuntimeError: first"
+    assert _one_line(records.RunFolderError("runs/seed_0001 is being run by another process")) == \
+        "runs/seed_0001 is being run by another process"
