@@ -169,9 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
     evolve.add_argument("--out", help="condition folder (a run folder seed_0001, seed_0002, ... per seed)")
     evolve.add_argument("--checkpoint-every", type=_positive_int, default=50)
     evolve.add_argument("--episode-time", type=float,
-                        help=f"episode length in s, settling included (default: the env's, "
-                             f"{starfish.EPISODE_TIME:g} for the starfish as the paper, "
-                             f"{voxel.EPISODE_TIME:g} for the voxel robot as Kriegman et al.)")
+                        help=f"the starfish's episode length in s, settling included (default "
+                             f"{starfish.EPISODE_TIME:g}, as the paper); the voxel robot's is Kriegman et al.'s "
+                             f"{voxel.EPISODE_TIME:g} s, fixed")
     evolve.add_argument("--env", default=experiment.DEFAULT_ENV,
                         help="a gait env: DevoEvo/StarfishGait-v0, DevoEvo/VoxelGait-v0, or module:ID / "
                              "path/to/file.py:ID for one that module registers")

@@ -47,7 +47,7 @@ from devoevo_gym.physics import set_threads
 
 POLL_S = 0.5
 # Runs that differ only in their seed are evaluated together, in cohorts of about this many lanes
-# a World (benchmarks.engine: a batch of 64 costs ~0.7x a batch of 20 per evaluation; 256 no
+# a World (devoevo_gym.benchmarks.engine: a batch of 64 costs ~0.7x a batch of 20 per evaluation; 256 no
 # better than 64, its arrays leave L2).  Records do not depend on it.
 COHORT_LANES = 64
 # Ray runs a task again when its worker or node dies (not when the run fails: that is an error

@@ -644,3 +644,18 @@ def test_records_take_their_info_columns_from_the_declared_keys(monkeypatch):
     monkeypatch.setattr(evaluator, "_env", lambda n: Lacking())
     with pytest.raises(ValueError, match=r"lacks \['revolutions'\]"):
         evaluator.evaluate(np.zeros((2, 24)), 1, 0)
+
+
+def test_a_condition_refuses_options_its_robot_does_not_take(tmp_path):
+    """--episode-time is the starfish's (the voxel robot's episode is Kriegman's fixed 10.5 s),
+    --encoding and --model the voxel robot's: each elsewhere is a one-line error, not a TypeError
+    deep in gym.make_vec.  A plug-in env's options are not known, so they pass through."""
+    from agents.experiment import condition_tasks
+
+    with pytest.raises(ValueError, match="VoxelGait-v0 takes no episode_time"):
+        condition_tasks(tmp_path, "adult", 1, [1], env_id="DevoEvo/VoxelGait-v0", episode_time=5.0)
+    with pytest.raises(ValueError, match="StarfishGait-v0 takes no model"):
+        condition_tasks(tmp_path, "adult", 1, [1], model="voxelyze")
+    (config, _), = condition_tasks(tmp_path, "adult", 1, [1], env_id="DevoEvo/VoxelGait-v0", model="voxelyze",
+                                   encoding="evo-devo", optimizer="afpo")
+    assert config.env_kwargs == {"encoding": "evo-devo", "model": "voxelyze"}

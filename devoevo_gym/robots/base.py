@@ -118,6 +118,8 @@ class Robot(ABC):
     #: the gait envs' ``info`` keys; the runner records those the records schema names
     gait_info_keys: ClassVar[tuple] = ("distance", "revolutions", "rolled", "finite", "diverged")
     closed_loop_info_keys: ClassVar[tuple] = ("distance", "revolutions", "diverged")
+    #: the episode options its gait envs take (``episode_time``, ...); None: not known (a plug-in)
+    gait_options: ClassVar[tuple | None] = ()
 
     # --- timing and spaces of the closed-loop env -----------------------------
     dt: ClassVar[float]
@@ -196,3 +198,4 @@ class GenericRobot(Robot):
     distances in metres, motor noise, no gene groups, the paper's report.  Not simulated."""
 
     name = "generic"
+    gait_options = None

@@ -359,6 +359,7 @@ class StarfishRobot(Robot):
     """
 
     name = "starfish"
+    gait_options = ("episode_time", "growth_start_size")
     rolling_revolutions = ROLL_REVOLUTIONS
     dt = DT
     settle_steps = SETTLE_STEPS

@@ -439,6 +439,7 @@ class VoxelRobot(Robot):
     """
 
     name = "voxel"
+    gait_options = ("encoding", "model")
     distance_unit = "body lengths"
     metres_per_unit = BODY_LENGTH
     motor_noise = False
