@@ -295,26 +295,20 @@ def test_population_best_without_and_with_reevaluation():
     assert best.loc[3] == 3 and best.loc[5] == 23
 
 
-def test_voxel_report(tmp_path):
+def test_voxel_report(tmp_path, monkeypatch):
     frames = []
     for seed in range(1, 7):
         frames.append(synthetic_run("evo", seed, 40, fitness=lambda g, i, s=seed: g * 0.5 + i + s))
         frames.append(synthetic_run("devo-evo", seed, 40, fitness=lambda g, i, s=seed: g * 1.0 + i + s))
     frame = pd.concat(frames, ignore_index=True)
     table = analysis.population_best(frame)
-    bands = analysis._median_bands(table, 0.95, 2000)
+    bands = analysis.figures._median_bands(table, 0.95, 2000)
     x, median, low, high = bands["devo-evo"]
     assert median[-1] == pytest.approx(40 + 3 + 3.5)                    # g + best member + median seed
     assert (low <= median).all() and (median <= high).all() and (high - low).max() > 0
 
-    def fake_load(*dirs, **kwargs):
-        return frame
-
-    original, analysis.load_records = analysis.load_records, fake_load
-    try:
-        path = analysis.voxel_report(["evo", "devo-evo"], tmp_path, development_end=20)
-    finally:
-        analysis.load_records = original
+    monkeypatch.setattr(analysis.voxel, "load_records", lambda *dirs, **kwargs: frame)
+    path = analysis.voxel_report(["evo", "devo-evo"], tmp_path, development_end=20)
     text = path.read_text()
     for name in ("median_fitness", "trajectories"):
         assert (tmp_path / f"{name}.png").stat().st_size > 5_000
@@ -324,7 +318,7 @@ def test_voxel_report(tmp_path):
     assert "6/6" in text and "0/6" in text                     # devo-evo > 30 body lengths, evo below
 
 
-def test_voxel_figures_count_negative_fitness_as_zero_and_the_csv_keeps_the_sign(tmp_path):
+def test_voxel_figures_count_negative_fitness_as_zero_and_the_csv_keeps_the_sign(tmp_path, monkeypatch):
     """Kriegman's plot_main.py: df.fitness <= 0 -> 0 before the medians."""
     frames = [synthetic_run("evo", seed, 10, n=2, fitness=lambda g, i, s=seed: -5.0 + s * 0.1 + i)
               for seed in range(1, 4)]
@@ -335,11 +329,8 @@ def test_voxel_figures_count_negative_fitness_as_zero_and_the_csv_keeps_the_sign
     assert np.allclose(ax.get_lines()[0].get_ydata(), 0.0)
     ax = analysis.figure_trajectories(best).axes[0]
     assert all(np.allclose(line.get_ydata(), 0.0) for line in ax.get_lines() if len(line.get_ydata()) > 2)
-    original, analysis.load_records = analysis.load_records, lambda *dirs, **kwargs: frame
-    try:
-        text = analysis.voxel_report(["evo"], tmp_path).read_text()
-    finally:
-        analysis.load_records = original
+    monkeypatch.setattr(analysis.voxel, "load_records", lambda *dirs, **kwargs: frame)
+    text = analysis.voxel_report(["evo"], tmp_path).read_text()
     assert "| evo | 3 | 0.00 [0.00, 0.00] |" in text and "counts as 0" in text
     assert (pd.read_csv(tmp_path / "population_best.csv").best < 0).all()
 

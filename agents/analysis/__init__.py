@@ -1,0 +1,46 @@
+"""The paper's analyses of run records, their figures and the reports.
+
+All functions take the DataFrame of :func:`agents.records.load_records`
+(columns ``condition, seed, generation, member, parent, fitness, rolled,
+genotype, ...``) or tables made from it, and use scipy for the statistics.
+
+Modules:
+
+- :mod:`~agents.analysis.statistics`: confidence intervals, the bootstrap, paired tests by seed;
+- :mod:`~agents.analysis.measures`: final fitness, champions, genealogies, the population's best;
+- :mod:`~agents.analysis.figures`: the paper's and Kriegman et al.'s figures;
+- :mod:`~agents.analysis.paper`: the 2D report (:func:`report`);
+- :mod:`~agents.analysis.voxel`: the voxel report (:func:`voxel_report`).
+
+Every public name is importable from ``agents.analysis`` itself.
+"""
+
+from agents.analysis.figures import (
+    MIN_RUNS_FOR_BAND, figure_final_boxplots, figure_final_fitness_curves, figure_fitness_curves,
+    figure_fitness_vs_evaluations, figure_genealogy_fitness, figure_genealogy_pca, figure_median_fitness,
+    figure_mutation_distance, figure_rolling_split, figure_runs, figure_trajectories, plot_fitness,
+)
+from agents.analysis.measures import (
+    FINAL_BEST, FINAL_WINDOW, ROLLING_BODY_LENGTHS, ancestry, best_per_generation, champion,
+    champion_mutation_distances, clipped_at_zero, final_fitness, final_fitness_curve, genealogy_distance,
+    genealogy_fitness_correlation, genealogy_summary, lineage_table, mean_final_fitness_curve, population_best,
+    rolling_mean,
+)
+from agents.analysis.paper import report
+from agents.analysis.statistics import (
+    ALPHA, bootstrap_mean_band, bootstrap_median_ci, mean_with_ci, paired_by_seed, paired_rolling, paired_test,
+    pca, stars,
+)
+from agents.analysis.voxel import voxel_report
+
+__all__ = [
+    "ALPHA", "FINAL_BEST", "FINAL_WINDOW", "MIN_RUNS_FOR_BAND", "ROLLING_BODY_LENGTHS",
+    "ancestry", "best_per_generation", "bootstrap_mean_band", "bootstrap_median_ci", "champion",
+    "champion_mutation_distances", "clipped_at_zero", "figure_final_boxplots", "figure_final_fitness_curves",
+    "figure_fitness_curves", "figure_fitness_vs_evaluations", "figure_genealogy_fitness", "figure_genealogy_pca",
+    "figure_median_fitness", "figure_mutation_distance", "figure_rolling_split", "figure_runs",
+    "figure_trajectories", "final_fitness", "final_fitness_curve", "genealogy_distance",
+    "genealogy_fitness_correlation", "genealogy_summary", "lineage_table", "mean_final_fitness_curve",
+    "mean_with_ci", "paired_by_seed", "paired_rolling", "paired_test", "pca", "plot_fitness", "population_best",
+    "report", "rolling_mean", "stars", "voxel_report",
+]
