@@ -28,14 +28,14 @@ from agents.analysis.measures import (
 )
 from agents.analysis.paper import report
 from agents.analysis.statistics import (
-    ALPHA, bootstrap_mean_band, bootstrap_median_ci, mean_with_ci, paired_by_seed, paired_rolling, paired_test,
-    pca, stars,
+    ALPHA, bootstrap_ci, bootstrap_mean_band, bootstrap_median_ci, mean_with_ci, paired_by_seed, paired_rolling,
+    paired_test, pca, stars,
 )
 from agents.analysis.voxel import voxel_report
 
 __all__ = [
     "ALPHA", "FINAL_BEST", "FINAL_WINDOW", "MIN_RUNS_FOR_BAND", "ROLLING_BODY_LENGTHS",
-    "ancestry", "best_per_generation", "bootstrap_mean_band", "bootstrap_median_ci", "champion",
+    "ancestry", "best_per_generation", "bootstrap_ci", "bootstrap_mean_band", "bootstrap_median_ci", "champion",
     "champion_mutation_distances", "clipped_at_zero", "figure_final_boxplots", "figure_final_fitness_curves",
     "figure_fitness_curves", "figure_fitness_vs_evaluations", "figure_genealogy_fitness", "figure_genealogy_pca",
     "figure_median_fitness", "figure_mutation_distance", "figure_rolling_split", "figure_runs",

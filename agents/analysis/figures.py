@@ -6,14 +6,15 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from agents.analysis.measures import (
     FINAL_BEST, FINAL_WINDOW, ROLLING_BODY_LENGTHS, _conditions, _runs_of, ancestry, best_per_generation,
     champion_mutation_distances, clipped_at_zero, final_fitness_curve, genealogy_fitness_correlation,
     lineage_table, rolling_mean,
 )
-from agents.analysis.statistics import bootstrap_mean_band, bootstrap_median_ci, mean_with_ci, paired_by_seed, pca, stars
+from agents.analysis.statistics import (
+    bootstrap_ci, bootstrap_mean_band, bootstrap_median_ci, mean_with_ci, paired_by_seed, pca, stars,
+)
 from agents.records import load_records
 
 
@@ -316,10 +317,8 @@ def _median_bands(best: pd.DataFrame, confidence: float, resamples: int, points:
             bands[condition] = (index.to_numpy(), median, median, median)
             continue
         # batch: resamples in slices, not one (points x resamples x runs) array
-        ci = stats.bootstrap((values,), np.median, axis=1, n_resamples=resamples, batch=1000,
-                             confidence_level=confidence, method="percentile",
-                             random_state=np.random.default_rng(0)).confidence_interval
-        bands[condition] = (index.to_numpy(), np.median(values, axis=1), ci.low, ci.high)
+        low, high = bootstrap_ci(values, np.median, confidence, resamples, seed=0, axis=1, batch=1000)
+        bands[condition] = (index.to_numpy(), np.median(values, axis=1), low, high)
     return bands
 
 

@@ -23,15 +23,54 @@ def mean_with_ci(values, confidence: float = 0.99, axis: int = 0):
     return mean, stats.sem(values, axis=axis) * stats.t.ppf(0.5 + confidence / 2, n - 1)
 
 
+BOOTSTRAP_BATCH = 100      # resamples drawn at a time by :func:`bootstrap_mean_band` (memory: points x batch x runs)
+BAND_POINTS = 500          # ... over this many points at a time, each with the same draws
+
+
+def bootstrap_ci(values, statistic=np.median, confidence: float = 0.95, resamples: int = 20_000, seed: int = 0,
+                 axis: int = -1, batch: int | None = None):
+    """Percentile-bootstrap confidence interval of ``statistic`` along ``axis``: the package's
+    one bootstrap (``scipy.stats.bootstrap``, percentile method, a fresh ``default_rng(seed)``).
+
+    :param values: the sample (the runs along ``axis``; any other axes are independent rows).
+    :param statistic: a vectorised statistic taking ``axis=`` (``np.median``, ``np.mean``).
+    :param batch: resamples drawn at a time (memory); the draws depend on it, so keep it
+        fixed wherever results are compared.
+    :return: ``(low, high)``, arrays over the other axes (0-d for a 1-D sample).
+    """
+    result = stats.bootstrap((np.asarray(values, dtype=float),), statistic, axis=axis, n_resamples=resamples,
+                             batch=batch, confidence_level=confidence, method="percentile",
+                             random_state=np.random.default_rng(seed))
+    return result.confidence_interval.low, result.confidence_interval.high
+
+
 def bootstrap_median_ci(values, confidence: float = 0.95, resamples: int = 20_000, seed: int = 0):
-    """Median and its percentile-bootstrap confidence interval (the 3D figures' convention)."""
+    """Median and its percentile-bootstrap confidence interval (the 3D figures' convention):
+    ``median, (low, high)``; a single value is its own interval."""
     values = np.asarray(values, dtype=float)
     if len(values) < 2:
         m = float(np.median(values))
         return m, (m, m)
-    result = stats.bootstrap((values,), np.median, n_resamples=resamples, confidence_level=confidence,
-                             method="percentile", random_state=np.random.default_rng(seed))
-    return float(np.median(values)), (float(result.confidence_interval.low), float(result.confidence_interval.high))
+    low, high = bootstrap_ci(values, np.median, confidence, resamples, seed)
+    return float(np.median(values)), (float(low), float(high))
+
+
+def bootstrap_mean_band(values, confidence: float = 0.99, resamples: int = 4000, seed: int = 0):
+    """Percentile-bootstrap CI of the mean over the columns of ``values`` (points x runs), per row
+    (:func:`bootstrap_ci`; every row resamples the same runs).
+
+    Returns ``(low, high)``, each within the row's [min, max] (a resampled mean
+    cannot leave the data's range; clipped all the same against rounding).
+    """
+    values = np.asarray(values, dtype=float)
+    low, high = values.mean(axis=1), values.mean(axis=1)
+    if values.shape[1] >= 2:
+        for start in range(0, len(values), BAND_POINTS):          # bounded memory, the same draws for each slice
+            rows = slice(start, start + BAND_POINTS)
+            low[rows], high[rows] = bootstrap_ci(values[rows], np.mean, confidence, resamples, seed, axis=1,
+                                                 batch=BOOTSTRAP_BATCH)
+    return (np.clip(low, values.min(axis=1), values.max(axis=1)),
+            np.clip(high, values.min(axis=1), values.max(axis=1)))
 
 
 def paired_test(a, b) -> dict:
@@ -98,23 +137,3 @@ def pca(points: np.ndarray, components: int = 2) -> np.ndarray:
     xy = x @ vt[:components].T
     # fewer points (or genes) than components: the missing components are 0
     return np.pad(xy, ((0, 0), (0, components - xy.shape[1])))
-
-
-def bootstrap_mean_band(values, confidence: float = 0.99, resamples: int = 4000, seed: int = 0):
-    """Percentile-bootstrap CI of the mean over the columns of ``values`` (points x runs), per row.
-
-    Returns ``(low, high)``, each within the row's [min, max] (a resampled mean
-    cannot leave the data's range; clipped all the same against rounding).
-    """
-    values = np.asarray(values, dtype=float)
-    n = values.shape[1]
-    rng = np.random.default_rng(seed)
-    # each resample as how often it draws each run: means = values @ counts / n, no (points x resamples x runs) array
-    counts = rng.multinomial(n, np.full(n, 1.0 / n), size=resamples).T          # (runs, resamples)
-    tail = (1.0 - confidence) / 2
-    low, high = np.empty(len(values)), np.empty(len(values))
-    for start in range(0, len(values), 500):                                     # 500 points at a time
-        means = values[start:start + 500] @ counts / n                           # (points, resamples)
-        low[start:start + 500], high[start:start + 500] = np.quantile(means, [tail, 1.0 - tail], axis=1)
-    return (np.clip(low, values.min(axis=1), values.max(axis=1)),
-            np.clip(high, values.min(axis=1), values.max(axis=1)))
