@@ -213,6 +213,37 @@ def test_bootstrap_mean_band():
     assert analysis.bootstrap_mean_band(np.full((2, 5), 3.0))[0].tolist() == [3.0, 3.0]
 
 
+def test_one_bootstrap_routine():
+    from scipy import stats
+
+    # two runs, 0 and 1: the resampled means are 0, 0.5 and 1 with chances 1/4, 1/2, 1/4
+    assert tuple(map(float, analysis.bootstrap_ci([0.0, 1.0], np.mean, 0.9, 4000))) == (0.0, 1.0)
+    assert tuple(map(float, analysis.bootstrap_ci([0.0, 1.0], np.mean, 0.4, 4000))) == (0.5, 0.5)
+    # the median CI is that routine, which is scipy's percentile bootstrap with default_rng(seed)
+    v = np.random.default_rng(2).gamma(2.0, 10.0, 12)
+    median, ci = analysis.bootstrap_median_ci(v, 0.99, 5000, seed=3)
+    scipy_ci = stats.bootstrap((v,), np.median, n_resamples=5000, confidence_level=0.99, method="percentile",
+                               random_state=np.random.default_rng(3)).confidence_interval
+    assert median == np.median(v) and ci == (scipy_ci.low, scipy_ci.high)
+    assert analysis.bootstrap_median_ci([4.0]) == (4.0, (4.0, 4.0))
+    # so is the mean band, every row (over slices of rows too) resampling the same runs:
+    # the band of 2v is twice that of v, that of v + 1 is shifted by 1
+    rows = np.vstack([v, 2 * v, v + 1, np.tile(v, (600, 1))])
+    low, high = analysis.bootstrap_mean_band(rows, 0.95, 1000, seed=1)
+    np.testing.assert_allclose([low[1], high[1]], [2 * low[0], 2 * high[0]])
+    np.testing.assert_allclose([low[2], high[2]], [low[0] + 1, high[0] + 1])
+    assert (low[3:] == low[0]).all() and (high[3:] == high[0]).all()
+    direct = analysis.bootstrap_ci(v, np.mean, 0.95, 1000, seed=1, batch=analysis.statistics.BOOTSTRAP_BATCH)
+    assert (low[0], high[0]) == tuple(map(float, direct))
+
+
+def test_seed_pairing_is_one_helper():
+    table = pd.DataFrame({"condition": ["a"] * 4 + ["b"] * 3, "seed": [4, 1, 2, 7, 2, 9, 4],
+                          "best": [40.0, 10.0, 20.0, 70.0, 2.0, 9.0, 4.0]})
+    a, b = analysis.paired_values(table, "a", "b", "best")
+    assert a.tolist() == [40.0, 20.0] and b.tolist() == [4.0, 2.0]        # common seeds 4, 2 (a's order)
+
+
 def test_report_on_a_tiny_real_run(tmp_path):
     common = ["--generations", "3", "--seeds", "1-3", "--population", "1+2", "--episode-time", "12",
               "--checkpoint-every", "3", "--quiet"]

@@ -26,21 +26,24 @@ from agents.analysis.measures import (
     genealogy_fitness_correlation, genealogy_summary, lineage_table, mean_final_fitness_curve, population_best,
     rolling_mean,
 )
-from agents.analysis.paper import report
+from agents.analysis.paper import PaperTables, as_of, paper_tables, render_report, report
 from agents.analysis.statistics import (
     ALPHA, bootstrap_ci, bootstrap_mean_band, bootstrap_median_ci, mean_with_ci, paired_by_seed, paired_rolling,
-    paired_test, pca, stars,
+    paired_test, paired_values, pca, stars,
 )
-from agents.analysis.voxel import voxel_report
+from agents.analysis.voxel import (
+    VoxelTables, population_best_at, render_voxel_report, voxel_report, voxel_tables,
+)
 
 __all__ = [
-    "ALPHA", "FINAL_BEST", "FINAL_WINDOW", "MIN_RUNS_FOR_BAND", "ROLLING_BODY_LENGTHS",
-    "ancestry", "best_per_generation", "bootstrap_ci", "bootstrap_mean_band", "bootstrap_median_ci", "champion",
+    "ALPHA", "FINAL_BEST", "FINAL_WINDOW", "MIN_RUNS_FOR_BAND", "ROLLING_BODY_LENGTHS", "ancestry", "as_of",
+    "best_per_generation", "bootstrap_ci", "bootstrap_mean_band", "bootstrap_median_ci", "champion",
     "champion_mutation_distances", "clipped_at_zero", "figure_final_boxplots", "figure_final_fitness_curves",
     "figure_fitness_curves", "figure_fitness_vs_evaluations", "figure_genealogy_fitness", "figure_genealogy_pca",
     "figure_median_fitness", "figure_mutation_distance", "figure_rolling_split", "figure_runs",
     "figure_trajectories", "final_fitness", "final_fitness_curve", "genealogy_distance",
     "genealogy_fitness_correlation", "genealogy_summary", "lineage_table", "mean_final_fitness_curve",
-    "mean_with_ci", "paired_by_seed", "paired_rolling", "paired_test", "pca", "plot_fitness", "population_best",
-    "report", "rolling_mean", "stars", "voxel_report",
+    "mean_with_ci", "paired_by_seed", "paired_rolling", "paired_test", "paired_values", "paper_tables",
+    "PaperTables", "pca", "plot_fitness", "population_best", "population_best_at", "render_report",
+    "render_voxel_report", "report", "rolling_mean", "stars", "voxel_report", "voxel_tables", "VoxelTables",
 ]

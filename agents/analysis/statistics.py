@@ -10,8 +10,10 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-ALPHA = 0.01
+ALPHA = 0.01             # the paper's significance level
 
+
+# --- confidence intervals -------------------------------------------------------
 
 def mean_with_ci(values, confidence: float = 0.99, axis: int = 0):
     """Mean over ``axis`` and the half-width of its Student-t confidence interval."""
@@ -73,6 +75,8 @@ def bootstrap_mean_band(values, confidence: float = 0.99, resamples: int = 4000,
             np.clip(high, values.min(axis=1), values.max(axis=1)))
 
 
+# --- paired tests, seed by seed -------------------------------------------------
+
 def paired_test(a, b) -> dict:
     """Paired comparison of two conditions' per-seed values (b - a).
 
@@ -91,7 +95,10 @@ def paired_test(a, b) -> dict:
     return out
 
 
-def _common_seeds(table: pd.DataFrame, reference: str, other: str, column: str):
+def paired_values(table: pd.DataFrame, reference: str, other: str, column: str = "final"):
+    """The package's one seed pairing: ``column``'s values of ``reference`` and of ``other`` on
+    their common seeds, as two arrays in the order of ``reference``'s rows (``table``: columns
+    condition, seed and ``column``)."""
     a = table[table.condition == reference].set_index("seed")[column]
     b = table[table.condition == other].set_index("seed")[column]
     seeds = a.index.intersection(b.index)
@@ -101,7 +108,7 @@ def _common_seeds(table: pd.DataFrame, reference: str, other: str, column: str):
 def paired_by_seed(table: pd.DataFrame, reference: str, other: str, column: str = "final") -> dict:
     """:func:`paired_test` of ``other`` against ``reference`` on their common seeds, of
     ``column`` (final fitness by default; or, say, a genealogy summary's ``genealogy_distance``)."""
-    return paired_test(*_common_seeds(table, reference, other, column))
+    return paired_test(*paired_values(table, reference, other, column))
 
 
 def paired_rolling(table: pd.DataFrame, reference: str, other: str) -> dict:
@@ -110,7 +117,7 @@ def paired_rolling(table: pd.DataFrame, reference: str, other: str) -> dict:
     The exact McNemar test: of the discordant pairs (one champion rolls, the other does
     not), how many roll in ``other``, against a fair coin (two-sided binomial test).
     """
-    a, b = (x.astype(bool) for x in _common_seeds(table, reference, other, "rolled"))
+    a, b = (x.astype(bool) for x in paired_values(table, reference, other, "rolled"))
     only_other, only_reference = int((b & ~a).sum()), int((a & ~b).sum())
     discordant = only_other + only_reference
     p = float(stats.binomtest(only_other, discordant).pvalue) if discordant else 1.0
@@ -118,16 +125,22 @@ def paired_rolling(table: pd.DataFrame, reference: str, other: str) -> dict:
             "only_other": only_other, "only_reference": only_reference, "mcnemar_p": p}
 
 
+# --- p-values in tables ---------------------------------------------------------
+
 def _p(p: float) -> str:
     """A p-value for a table; "—" where there is none (every pair equal)."""
     return f"{p:.3g}" if np.isfinite(p) else "—"
 
 
 def stars(p: float, alpha: float = ALPHA) -> str:
+    """Significance stars of ``p`` at ``alpha``: ``*`` below it, ``**`` below half of it,
+    ``***`` below a tenth of it; ``n.s.`` otherwise (and for no p)."""
     if not np.isfinite(p) or p >= alpha:
         return "n.s."
     return "***" if p < alpha / 10 else "**" if p < alpha / 2 else "*"
 
+
+# --- genotypes ------------------------------------------------------------------
 
 def pca(points: np.ndarray, components: int = 2) -> np.ndarray:
     """Project points (n, d) on their first principal components (centred SVD)."""
