@@ -244,6 +244,56 @@ def test_seed_pairing_is_one_helper():
     assert a.tolist() == [40.0, 20.0] and b.tolist() == [4.0, 2.0]        # common seeds 4, 2 (a's order)
 
 
+def test_holm_adjusted_p_values():
+    # by hand: sorted 0.005, 0.01, 0.03, 0.04 times 4, 3, 2, 1 = 0.02, 0.03, 0.06, 0.04; running maximum
+    # 0.02, 0.03, 0.06, 0.06; back in the order given:
+    np.testing.assert_allclose(analysis.holm([0.01, 0.04, 0.03, 0.005]), [0.03, 0.06, 0.06, 0.02])
+    np.testing.assert_allclose(analysis.holm([0.5, 0.9]), [1.0, 1.0])                 # capped at 1
+    np.testing.assert_allclose(analysis.holm([0.02]), [0.02])                          # one test: itself
+    out = analysis.holm([np.nan, 0.2, 0.01])                                           # NaN: no test, m = 2
+    assert np.isnan(out[0]) and out[1:].tolist() == [0.2, 0.02]
+    assert analysis.holm([]).tolist() == []
+    with pytest.raises(ValueError):
+        analysis.holm([0.1, 1.5])
+
+
+def test_holm_and_tost_agree_with_statsmodels():
+    """statsmodels is not a dependency: skipped where it is not installed."""
+    multitest = pytest.importorskip("statsmodels.stats.multitest")
+    weightstats = pytest.importorskip("statsmodels.stats.weightstats")
+    p = np.random.default_rng(4).uniform(0, 0.2, 12)
+    np.testing.assert_allclose(analysis.holm(p), multitest.multipletests(p, method="holm")[1])
+    x1, x2 = np.random.default_rng(5).normal(10, 2, (2, 15))
+    p, _, _ = weightstats.ttost_paired(x2, x1, -1.5, 1.5)           # statsmodels tests x2 - x1
+    assert analysis.tost_paired(x1, x2, 1.5)["p"] == pytest.approx(p)
+
+
+def test_paired_tost_equivalence():
+    a, b = np.zeros(5), np.arange(1.0, 6.0)            # differences 1..5: mean 3, standard error 1/sqrt(2)
+    t = analysis.tost_paired(a, b, margin=5)
+    # t statistics (3 + 5) / se = 8 sqrt(2) and (3 - 5) / se = -2 sqrt(2), 4 degrees of freedom; the t(4)
+    # CDF in closed form, F(t) = 1/2 + 3/8 u (1 - u^2 / 12) with u = t / sqrt(1 + t^2 / 4): at -2 sqrt(2),
+    # u = -2 sqrt(2 / 3), so p_upper = 1/2 - 7 sqrt(6) / 36
+    assert t["p_upper"] == pytest.approx(0.5 - 7 * np.sqrt(6) / 36, rel=1e-9)
+    u = 8 * np.sqrt(2) / np.sqrt(33)
+    assert t["p_lower"] == pytest.approx(0.5 - 3 / 8 * u * (1 - u ** 2 / 12), rel=1e-6)
+    assert t["p"] == t["p_upper"] and t["mean_difference"] == 3.0 and not t["equivalent"]
+    # the 98 % interval of the mean (alpha 0.01 on each side) is 3 -+ t(0.99, 4) / sqrt(2) = 3 -+ 2.6495
+    assert t["ci"] == pytest.approx((3 - 3.7469 / np.sqrt(2), 3 + 3.7469 / np.sqrt(2)), abs=1e-3)
+    assert analysis.tost_paired(a, b, margin=8, alpha=0.05)["equivalent"]         # ci inside -+8: p < 0.05
+    # Wilcoxon: all five shifted differences on one side, the exact one-sided p of each test is 1/32
+    w = analysis.tost_paired(a, b, margin=10, method="wilcoxon")
+    assert (w["p_lower"], w["p_upper"], w["p"]) == (1 / 32, 1 / 32, 1 / 32)
+    assert analysis.tost_paired(a, b, margin=10, method="wilcoxon", alpha=0.05)["equivalent"]
+    # a margin the differences cross: no equivalence
+    assert analysis.tost_paired(a, b, margin=2, method="wilcoxon")["p"] > 0.5
+    for bad in (0, -1, np.nan):
+        with pytest.raises(ValueError):
+            analysis.tost_paired(a, b, margin=bad)
+    with pytest.raises(ValueError):
+        analysis.tost_paired(a, b, margin=1, method="z")
+
+
 def test_report_on_a_tiny_real_run(tmp_path):
     common = ["--generations", "3", "--seeds", "1-3", "--population", "1+2", "--episode-time", "12",
               "--checkpoint-every", "3", "--quiet"]

@@ -29,7 +29,7 @@ from agents.analysis.measures import (
 from agents.analysis.paper import PaperTables, as_of, paper_tables, render_report, report
 from agents.analysis.statistics import (
     ALPHA, bootstrap_ci, bootstrap_mean_band, bootstrap_median_ci, mean_with_ci, paired_by_seed, paired_rolling,
-    paired_test, paired_values, pca, stars,
+    holm, paired_test, paired_values, pca, stars, tost_paired,
 )
 from agents.analysis.voxel import (
     VoxelTables, population_best_at, render_voxel_report, voxel_report, voxel_tables,
@@ -42,8 +42,8 @@ __all__ = [
     "figure_fitness_curves", "figure_fitness_vs_evaluations", "figure_genealogy_fitness", "figure_genealogy_pca",
     "figure_median_fitness", "figure_mutation_distance", "figure_rolling_split", "figure_runs",
     "figure_trajectories", "final_fitness", "final_fitness_curve", "genealogy_distance",
-    "genealogy_fitness_correlation", "genealogy_summary", "lineage_table", "mean_final_fitness_curve",
+    "genealogy_fitness_correlation", "genealogy_summary", "holm", "lineage_table", "mean_final_fitness_curve",
     "mean_with_ci", "paired_by_seed", "paired_rolling", "paired_test", "paired_values", "paper_tables",
     "PaperTables", "pca", "plot_fitness", "population_best", "population_best_at", "render_report",
-    "render_voxel_report", "report", "rolling_mean", "stars", "voxel_report", "voxel_tables", "VoxelTables",
+    "render_voxel_report", "report", "rolling_mean", "stars", "tost_paired", "voxel_report", "voxel_tables", "VoxelTables",
 ]

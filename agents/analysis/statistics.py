@@ -125,6 +125,78 @@ def paired_rolling(table: pd.DataFrame, reference: str, other: str) -> dict:
             "only_other": only_other, "only_reference": only_reference, "mcnemar_p": p}
 
 
+def tost_paired(a, b, margin: float, method: str = "t", alpha: float = ALPHA) -> dict:
+    """Paired equivalence test of ``b`` against ``a``: two one-sided tests (TOST, Schuirmann 1987)
+    of the differences ``d = b - a`` within ``±margin``.
+
+    The null hypothesis is a difference at least ``margin`` away from 0 (``d <= -margin`` or
+    ``d >= margin``), the alternative that it lies within ``(-margin, margin)``.  Each side is a
+    one-sided test at ``alpha``; ``p`` is the larger of the two one-sided p-values, and
+    equivalence within the margin is claimed where ``p < alpha`` (for ``method="t"``: where the
+    ``1 - 2 alpha`` confidence interval of the mean difference lies inside ``±margin``).  A
+    non-significant :func:`paired_test` is not evidence of equivalence; this is.
+
+    Use it on a report's per-run values with :func:`paired_values`, e.g.
+    ``tost_paired(*paired_values(final, "adult", "muscle0.5"), margin=50)``.
+
+    :param margin: the equivalence margin (> 0), in the values' unit, chosen before looking.
+    :param method: ``"t"``: one-sided one-sample t tests of ``d + margin > 0`` and ``d - margin < 0``
+        (the mean difference; normal differences); ``"wilcoxon"``: one-sided Wilcoxon signed-rank
+        tests of the same shifted differences (the report's non-parametric choice; its location
+        is the differences' pseudo-median).
+    :return: ``n, mean_difference, margin, method, p_lower`` (null ``d <= -margin``), ``p_upper``
+        (null ``d >= margin``), ``p``, ``equivalent`` (``p < alpha``) and, for ``"t"``, ``ci``:
+        the ``1 - 2 alpha`` confidence interval of the mean difference.
+    """
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"tost_paired takes two 1-D arrays of the same length, got shapes {a.shape} and {b.shape}")
+    if not (np.isfinite(margin) and margin > 0):
+        raise ValueError(f"the equivalence margin is a number > 0, got {margin!r}")
+    d = b - a
+    out = {"n": len(d), "mean_difference": float(d.mean()) if len(d) else float("nan"), "margin": float(margin),
+           "method": method, "p_lower": float("nan"), "p_upper": float("nan")}
+    if method == "t":
+        if len(d) >= 2:
+            out["p_lower"] = float(stats.ttest_1samp(d, -margin, alternative="greater").pvalue)
+            out["p_upper"] = float(stats.ttest_1samp(d, margin, alternative="less").pvalue)
+            half = stats.sem(d) * stats.t.ppf(1 - alpha, len(d) - 1)
+            out["ci"] = (float(out["mean_difference"] - half), float(out["mean_difference"] + half))
+    elif method == "wilcoxon":
+        if len(d) >= 1:
+            out["p_lower"] = float(stats.wilcoxon(d + margin, alternative="greater").pvalue)
+            out["p_upper"] = float(stats.wilcoxon(d - margin, alternative="less").pvalue)
+    else:
+        raise ValueError(f"method is 't' or 'wilcoxon', got {method!r}")
+    out["p"] = max(out["p_lower"], out["p_upper"])
+    out["equivalent"] = bool(out["p"] < alpha)
+    return out
+
+
+# --- many tests -----------------------------------------------------------------
+
+def holm(pvalues) -> np.ndarray:
+    """Holm-Bonferroni adjusted p-values (Holm 1979), in the order given.
+
+    With the m p-values sorted, p(1) <= ... <= p(m), the adjusted p(i) is
+    max over j <= i of min(1, (m - j + 1) p(j)).  Rejecting the hypotheses whose
+    adjusted p is below alpha keeps the family-wise error rate (the chance of any
+    false rejection) at alpha, whatever the dependence between the tests.  NaN (no
+    test) stays NaN and does not count in m.
+    """
+    p = np.asarray(pvalues, dtype=float)
+    finite = p[np.isfinite(p)]
+    if ((finite < 0) | (finite > 1)).any():
+        raise ValueError(f"p-values lie in [0, 1], got {finite[(finite < 0) | (finite > 1)].tolist()}")
+    m = len(finite)
+    order = np.argsort(finite, kind="stable")
+    adjusted = np.empty(m)
+    adjusted[order] = np.minimum(1.0, np.maximum.accumulate(finite[order] * (m - np.arange(m))))
+    out = np.full(p.shape, np.nan)
+    out[np.isfinite(p)] = adjusted
+    return out
+
+
 # --- p-values in tables ---------------------------------------------------------
 
 def _p(p: float) -> str:
