@@ -207,8 +207,9 @@ def _run_configs(dirs) -> list[dict]:
 
 def report(paths, out, at: int | None = None, pairs=()) -> Path:
     """The report of condition or experiment folders (the first condition is the reference):
-    the paper's, or Kriegman et al.'s for voxel runs; ``at``: as of that generation and
-    ``pairs``: more ``(condition, reference)`` pairs to test (starfish)."""
+    the paper's, or Kriegman et al.'s for voxel runs; ``at``: as of that generation (and the
+    first 50 generations after it, once every run has reached them) and ``pairs``: more
+    ``(condition, reference)`` pairs to test (starfish)."""
     from agents import analysis
 
     dirs = [d for p in paths for d in condition_dirs(p)]
@@ -221,7 +222,11 @@ def report(paths, out, at: int | None = None, pairs=()) -> Path:
             raise ValueError("--at and --pair apply to starfish reports")
         development = max(parse_schedule(c["schedule"]).length for c in configs)
         return analysis.voxel_report(dirs, out, development_end=development or None)
-    return analysis.report(dirs, out, at=at, pairs=pairs)
+    # each condition's last generation of development across generations (records name conditions
+    # by folder); evo-devo grows within every episode, so its bodies are never adult in its records
+    development = {d.name: schedule.length for d in dirs for c in _run_configs([d])
+                   if not (schedule := parse_schedule(c["schedule"])).env_kwargs}
+    return analysis.report(dirs, out, at=at, pairs=pairs, development=development)
 
 
 def replay(run_dir, video, generation=None, seed: int = 0) -> dict:

@@ -8,6 +8,7 @@ import pytest
 
 from agents import analysis
 from agents.cli import main as cli_main
+from agents.records import load_records
 
 
 def synthetic_run(condition="c", seed=1, generations=60, n=4, fitness=None):
@@ -309,8 +310,8 @@ def test_report_on_a_tiny_real_run(tmp_path):
         assert f"({name}.png)" in report
     assert "| adult | 3 | 3 |" in report and "| mass0.125 | 3 | 3 |" in report
     main_row = next(line for line in report.splitlines() if line.startswith("| mass0.125 |")).split(" | ")
-    assert " ± " in main_row[8]                                      # genealogy distance with its CI
-    r, p = main_row[9].strip(" |").rstrip(")").split(" (")          # "r (p)", or nan (—) if constant
+    assert " ± " in main_row[9]                                      # genealogy distance with its CI
+    r, p = main_row[10].strip(" |").rstrip(")").split(" (")         # "r (p)", or nan (—) if constant
     assert r == "nan" or (-1 <= float(r) <= 1 and 0 <= float(p) <= 1)
     assert "## Paired, seed by seed" in report
     # Fig. 3B's mean curves as a table: at the last generation, the mean of the runs' final fitness
@@ -320,15 +321,25 @@ def test_report_on_a_tiny_real_run(tmp_path):
     np.testing.assert_allclose(curve.iloc[-1][final.index], final, rtol=1e-12)
     paired = report.split("seed by seed")[1]
     row = next(line for line in paired.splitlines() if line.startswith("| mass0.125 |")).split(" | ")
-    assert row[1] == "adult" and row[2] == "3" and row[3].endswith("/3") and row[5].endswith("/3")
-    assert row[7].endswith("of 3") and 0 < float(row[8].strip(" |")) <= 1         # the McNemar p
+    assert row[1] == "adult" and row[2] == "3" and row[3].endswith("/3") and row[6].endswith("/3")
+    assert row[8].endswith("of 3") and 0 < float(row[9].strip(" |")) <= 1         # the McNemar p
+    # one final-fitness test in the family: its Holm p is its p; the main table's is the pair's
+    assert row[5] == row[4] and main_row[6].split()[0] == row[4] and main_row[5].split()[0] == row[4]
+    # every per-run number the tables summarise is in final_fitness.csv
+    runs = pd.read_csv(tmp_path / "report" / "final_fitness.csv")
+    assert list(runs.columns) == ["condition", "seed", "final", "rolled", "champion", "champion_fitness",
+                                  "genealogy_distance"]
+    mass = runs[runs.condition == "mass0.125"]
+    mean, half = analysis.mean_with_ci(mass.genealogy_distance)
+    assert f"{mean:.2f} ± {half:.2f}" == main_row[9] and f"{int(mass.rolled.sum())}/3" == main_row[8]
     assert cli_main(["report", str(tmp_path / "nothing"), "--out", str(tmp_path / "r2")]) == 2
     # more pairs, e.g. one condition on two solvers: the reverse pair is its mirror image
     assert cli_main(["report", str(tmp_path / "adult"), str(tmp_path / "mass0.125"), "--pair", "adult:mass0.125",
                      "--out", str(tmp_path / "pairs")]) == 0
     rows = [line.split(" | ") for line in (tmp_path / "pairs" / "report.md").read_text().split("seed by seed")[1]
             .splitlines() if line.startswith(("| mass0.125 | adult", "| adult | mass0.125"))]
-    assert len(rows) == 2 and rows[0][4] == rows[1][4] and rows[0][6] == rows[1][6]          # same p
+    assert len(rows) == 2 and rows[0][4] == rows[1][4] and rows[0][7] == rows[1][7]          # same p
+    assert rows[0][5] == rows[1][5] == rows[0][4]           # a pair and its reverse are one test: family of 1
     assert int(rows[0][3].split("/")[0]) + int(rows[1][3].split("/")[0]) <= 3
     for bad in ("adult:stiffness4", "adult:adult"):
         assert cli_main(["report", str(tmp_path / "adult"), "--pair", bad, "--out", str(tmp_path / "bad")]) == 2
@@ -343,6 +354,65 @@ def test_report_on_a_tiny_real_run(tmp_path):
     assert "| adult | 3 | 2 |" in at2 and "| mass0.125 | 3 | 2 |" in at2
     assert "As of generation 2" in at2 and "adult seed 4" in at2
     assert cli_main(["report", str(tmp_path / "adult"), "--at", "9", "--out", str(tmp_path / "at9")]) == 2
+
+
+def _cells(report, first_cell, section=""):
+    """The cells of the report's table row starting with ``first_cell`` (after ``section``, if given)."""
+    text = report.split(section, 1)[1] if section else report
+    row = next(line for line in text.splitlines() if line.startswith(f"| {first_cell} |"))
+    return [cell.strip() for cell in row.strip("|").split("|")]
+
+
+def test_report_adds_the_first_window_after_at_and_holm_p_values(tmp_path):
+    """--at 2 on runs of 52 generations whose development ends at 2: the final fitness of
+    generations 3-52 too, worked out from the records; Holm p over the family of both windows."""
+    common = ["--generations", "52", "--seeds", "1-2", "--population", "1+2", "--episode-time", "12",
+              "--checkpoint-every", "52", "--quiet"]
+    assert cli_main(["evolve", "--schedule", "adult", "--out", str(tmp_path / "adult")] + common) == 0
+    assert cli_main(["evolve", "--schedule", "mass:0.125@2", "--out", str(tmp_path / "mass")] + common) == 0
+    assert cli_main(["report", str(tmp_path / "adult"), str(tmp_path / "mass"), "--at", "2",
+                     "--out", str(tmp_path / "at2")]) == 0
+    report = (tmp_path / "at2" / "report.md").read_text()
+    records = load_records(tmp_path / "adult", tmp_path / "mass")
+    # by hand: per run, the mean of the ten best fitnesses of generations 3..52, and whether the best rolled
+    window = records[(records.generation >= 3) & (records.generation <= 52)]
+    hand = {}
+    for (condition, seed), run in window.groupby(["condition", "seed"]):
+        ranked = run.sort_values("fitness", ascending=False)
+        hand[condition, seed] = (ranked.fitness.iloc[:10].mean(), bool(ranked.rolled.iloc[0]))
+    csv = pd.read_csv(tmp_path / "at2" / "final_fitness.csv").set_index(["condition", "seed"])
+    for key, (final, rolled) in hand.items():
+        assert csv.loc[key, "final_after"] == pytest.approx(final, rel=1e-12)
+        assert bool(csv.loc[key, "rolled_after"]) == rolled
+    assert "## First window after generation 2: generations 3–52" in report
+    assert "adult throughout it for the conditions whose development ends by generation 2: adult, mass" in report
+    for condition in ("adult", "mass"):
+        row = _cells(report, condition, "## First window")
+        mean = np.mean([hand[condition, s][0] for s in (1, 2)])
+        assert row[1] == "2" and row[2].startswith(f"{mean:.2f} ± ")
+        assert row[6] == f"{sum(hand[condition, s][1] for s in (1, 2))}/2"
+    # the main table still takes generations 1-2 (as of generation 2)
+    as_of = records[records.generation <= 2].groupby(["condition", "seed"]).fitness.apply(
+        lambda f: f.nlargest(10).mean())
+    np.testing.assert_allclose(csv.final.to_numpy(), as_of.loc[csv.index].to_numpy(), rtol=1e-12)
+    # per run, every number the tables summarise, the champion's among them
+    summary = analysis.genealogy_summary(records[records.generation <= 2]).set_index(["condition", "seed"])
+    np.testing.assert_allclose(csv.champion_fitness, summary.loc[csv.index, "fitness"], rtol=1e-12)
+    np.testing.assert_allclose(csv.genealogy_distance, summary.loc[csv.index, "genealogy_distance"], rtol=1e-12)
+    assert (csv.champion == summary.loc[csv.index, "champion"]).all()
+    # Holm over the family of the two final-fitness tests (mass against adult, in each window)
+    p_main = float(_cells(report, "mass", "seed by seed")[4])
+    p_after = float(_cells(report, "mass", "## First window")[4].split()[0])
+    holm = analysis.holm([p_main, p_after])
+    assert "family of the report's 2 final-fitness tests" in report
+    assert float(_cells(report, "mass", "seed by seed")[5]) == pytest.approx(holm[0], rel=1e-2)
+    assert float(_cells(report, "mass", "## First window")[5].split()[0]) == pytest.approx(holm[1], rel=1e-2)
+    # as of generation 3, the window 4-53 is not all there: said, and no window
+    assert cli_main(["report", str(tmp_path / "adult"), str(tmp_path / "mass"), "--at", "3",
+                     "--out", str(tmp_path / "at3")]) == 0
+    at3 = (tmp_path / "at3" / "report.md").read_text()
+    assert "First window" not in at3 and "reported once every run here has reached generation 53" in at3
+    assert "final_after" not in pd.read_csv(tmp_path / "at3" / "final_fitness.csv")
 
 
 def test_evo_devo_growth_within_an_episode():
