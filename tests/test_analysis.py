@@ -8,6 +8,7 @@ import pytest
 
 from agents import analysis
 from agents.cli import main as cli_main
+from agents.records import load_records
 
 
 def synthetic_run(condition="c", seed=1, generations=60, n=4, fitness=None):
@@ -213,6 +214,87 @@ def test_bootstrap_mean_band():
     assert analysis.bootstrap_mean_band(np.full((2, 5), 3.0))[0].tolist() == [3.0, 3.0]
 
 
+def test_one_bootstrap_routine():
+    from scipy import stats
+
+    # two runs, 0 and 1: the resampled means are 0, 0.5 and 1 with chances 1/4, 1/2, 1/4
+    assert tuple(map(float, analysis.bootstrap_ci([0.0, 1.0], np.mean, 0.9, 4000))) == (0.0, 1.0)
+    assert tuple(map(float, analysis.bootstrap_ci([0.0, 1.0], np.mean, 0.4, 4000))) == (0.5, 0.5)
+    # the median CI is that routine, which is scipy's percentile bootstrap with default_rng(seed)
+    v = np.random.default_rng(2).gamma(2.0, 10.0, 12)
+    median, ci = analysis.bootstrap_median_ci(v, 0.99, 5000, seed=3)
+    scipy_ci = stats.bootstrap((v,), np.median, n_resamples=5000, confidence_level=0.99, method="percentile",
+                               random_state=np.random.default_rng(3)).confidence_interval
+    assert median == np.median(v) and ci == (scipy_ci.low, scipy_ci.high)
+    assert analysis.bootstrap_median_ci([4.0]) == (4.0, (4.0, 4.0))
+    # so is the mean band, every row (over slices of rows too) resampling the same runs:
+    # the band of 2v is twice that of v, that of v + 1 is shifted by 1
+    rows = np.vstack([v, 2 * v, v + 1, np.tile(v, (600, 1))])
+    low, high = analysis.bootstrap_mean_band(rows, 0.95, 1000, seed=1)
+    np.testing.assert_allclose([low[1], high[1]], [2 * low[0], 2 * high[0]])
+    np.testing.assert_allclose([low[2], high[2]], [low[0] + 1, high[0] + 1])
+    assert (low[3:] == low[0]).all() and (high[3:] == high[0]).all()
+    direct = analysis.bootstrap_ci(v, np.mean, 0.95, 1000, seed=1, batch=analysis.statistics.BOOTSTRAP_BATCH)
+    assert (low[0], high[0]) == tuple(map(float, direct))
+
+
+def test_seed_pairing_is_one_helper():
+    table = pd.DataFrame({"condition": ["a"] * 4 + ["b"] * 3, "seed": [4, 1, 2, 7, 2, 9, 4],
+                          "best": [40.0, 10.0, 20.0, 70.0, 2.0, 9.0, 4.0]})
+    a, b = analysis.paired_values(table, "a", "b", "best")
+    assert a.tolist() == [40.0, 20.0] and b.tolist() == [4.0, 2.0]        # common seeds 4, 2 (a's order)
+
+
+def test_holm_adjusted_p_values():
+    # by hand: sorted 0.005, 0.01, 0.03, 0.04 times 4, 3, 2, 1 = 0.02, 0.03, 0.06, 0.04; running maximum
+    # 0.02, 0.03, 0.06, 0.06; back in the order given:
+    np.testing.assert_allclose(analysis.holm([0.01, 0.04, 0.03, 0.005]), [0.03, 0.06, 0.06, 0.02])
+    np.testing.assert_allclose(analysis.holm([0.5, 0.9]), [1.0, 1.0])                 # capped at 1
+    np.testing.assert_allclose(analysis.holm([0.02]), [0.02])                          # one test: itself
+    out = analysis.holm([np.nan, 0.2, 0.01])                                           # NaN: no test, m = 2
+    assert np.isnan(out[0]) and out[1:].tolist() == [0.2, 0.02]
+    assert analysis.holm([]).tolist() == []
+    with pytest.raises(ValueError):
+        analysis.holm([0.1, 1.5])
+
+
+def test_holm_and_tost_agree_with_statsmodels():
+    """statsmodels is not a dependency: skipped where it is not installed."""
+    multitest = pytest.importorskip("statsmodels.stats.multitest")
+    weightstats = pytest.importorskip("statsmodels.stats.weightstats")
+    p = np.random.default_rng(4).uniform(0, 0.2, 12)
+    np.testing.assert_allclose(analysis.holm(p), multitest.multipletests(p, method="holm")[1])
+    x1, x2 = np.random.default_rng(5).normal(10, 2, (2, 15))
+    p, _, _ = weightstats.ttost_paired(x2, x1, -1.5, 1.5)           # statsmodels tests x2 - x1
+    assert analysis.tost_paired(x1, x2, 1.5)["p"] == pytest.approx(p)
+
+
+def test_paired_tost_equivalence():
+    a, b = np.zeros(5), np.arange(1.0, 6.0)            # differences 1..5: mean 3, standard error 1/sqrt(2)
+    t = analysis.tost_paired(a, b, margin=5)
+    # t statistics (3 + 5) / se = 8 sqrt(2) and (3 - 5) / se = -2 sqrt(2), 4 degrees of freedom; the t(4)
+    # CDF in closed form, F(t) = 1/2 + 3/8 u (1 - u^2 / 12) with u = t / sqrt(1 + t^2 / 4): at -2 sqrt(2),
+    # u = -2 sqrt(2 / 3), so p_upper = 1/2 - 7 sqrt(6) / 36
+    assert t["p_upper"] == pytest.approx(0.5 - 7 * np.sqrt(6) / 36, rel=1e-9)
+    u = 8 * np.sqrt(2) / np.sqrt(33)
+    assert t["p_lower"] == pytest.approx(0.5 - 3 / 8 * u * (1 - u ** 2 / 12), rel=1e-6)
+    assert t["p"] == t["p_upper"] and t["mean_difference"] == 3.0 and not t["equivalent"]
+    # the 98 % interval of the mean (alpha 0.01 on each side) is 3 -+ t(0.99, 4) / sqrt(2) = 3 -+ 2.6495
+    assert t["ci"] == pytest.approx((3 - 3.7469 / np.sqrt(2), 3 + 3.7469 / np.sqrt(2)), abs=1e-3)
+    assert analysis.tost_paired(a, b, margin=8, alpha=0.05)["equivalent"]         # ci inside -+8: p < 0.05
+    # Wilcoxon: all five shifted differences on one side, the exact one-sided p of each test is 1/32
+    w = analysis.tost_paired(a, b, margin=10, method="wilcoxon")
+    assert (w["p_lower"], w["p_upper"], w["p"]) == (1 / 32, 1 / 32, 1 / 32)
+    assert analysis.tost_paired(a, b, margin=10, method="wilcoxon", alpha=0.05)["equivalent"]
+    # a margin the differences cross: no equivalence
+    assert analysis.tost_paired(a, b, margin=2, method="wilcoxon")["p"] > 0.5
+    for bad in (0, -1, np.nan):
+        with pytest.raises(ValueError):
+            analysis.tost_paired(a, b, margin=bad)
+    with pytest.raises(ValueError):
+        analysis.tost_paired(a, b, margin=1, method="z")
+
+
 def test_report_on_a_tiny_real_run(tmp_path):
     common = ["--generations", "3", "--seeds", "1-3", "--population", "1+2", "--episode-time", "12",
               "--checkpoint-every", "3", "--quiet"]
@@ -228,8 +310,8 @@ def test_report_on_a_tiny_real_run(tmp_path):
         assert f"({name}.png)" in report
     assert "| adult | 3 | 3 |" in report and "| mass0.125 | 3 | 3 |" in report
     main_row = next(line for line in report.splitlines() if line.startswith("| mass0.125 |")).split(" | ")
-    assert " ± " in main_row[8]                                      # genealogy distance with its CI
-    r, p = main_row[9].strip(" |").rstrip(")").split(" (")          # "r (p)", or nan (—) if constant
+    assert " ± " in main_row[9]                                      # genealogy distance with its CI
+    r, p = main_row[10].strip(" |").rstrip(")").split(" (")         # "r (p)", or nan (—) if constant
     assert r == "nan" or (-1 <= float(r) <= 1 and 0 <= float(p) <= 1)
     assert "## Paired, seed by seed" in report
     # Fig. 3B's mean curves as a table: at the last generation, the mean of the runs' final fitness
@@ -239,15 +321,25 @@ def test_report_on_a_tiny_real_run(tmp_path):
     np.testing.assert_allclose(curve.iloc[-1][final.index], final, rtol=1e-12)
     paired = report.split("seed by seed")[1]
     row = next(line for line in paired.splitlines() if line.startswith("| mass0.125 |")).split(" | ")
-    assert row[1] == "adult" and row[2] == "3" and row[3].endswith("/3") and row[5].endswith("/3")
-    assert row[7].endswith("of 3") and 0 < float(row[8].strip(" |")) <= 1         # the McNemar p
+    assert row[1] == "adult" and row[2] == "3" and row[3].endswith("/3") and row[6].endswith("/3")
+    assert row[8].endswith("of 3") and 0 < float(row[9].strip(" |")) <= 1         # the McNemar p
+    # one final-fitness test in the family: its Holm p is its p; the main table's is the pair's
+    assert row[5] == row[4] and main_row[6].split()[0] == row[4] and main_row[5].split()[0] == row[4]
+    # every per-run number the tables summarise is in final_fitness.csv
+    runs = pd.read_csv(tmp_path / "report" / "final_fitness.csv")
+    assert list(runs.columns) == ["condition", "seed", "final", "rolled", "champion", "champion_fitness",
+                                  "genealogy_distance"]
+    mass = runs[runs.condition == "mass0.125"]
+    mean, half = analysis.mean_with_ci(mass.genealogy_distance)
+    assert f"{mean:.2f} ± {half:.2f}" == main_row[9] and f"{int(mass.rolled.sum())}/3" == main_row[8]
     assert cli_main(["report", str(tmp_path / "nothing"), "--out", str(tmp_path / "r2")]) == 2
     # more pairs, e.g. one condition on two solvers: the reverse pair is its mirror image
     assert cli_main(["report", str(tmp_path / "adult"), str(tmp_path / "mass0.125"), "--pair", "adult:mass0.125",
                      "--out", str(tmp_path / "pairs")]) == 0
     rows = [line.split(" | ") for line in (tmp_path / "pairs" / "report.md").read_text().split("seed by seed")[1]
             .splitlines() if line.startswith(("| mass0.125 | adult", "| adult | mass0.125"))]
-    assert len(rows) == 2 and rows[0][4] == rows[1][4] and rows[0][6] == rows[1][6]          # same p
+    assert len(rows) == 2 and rows[0][4] == rows[1][4] and rows[0][7] == rows[1][7]          # same p
+    assert rows[0][5] == rows[1][5] == rows[0][4]           # a pair and its reverse are one test: family of 1
     assert int(rows[0][3].split("/")[0]) + int(rows[1][3].split("/")[0]) <= 3
     for bad in ("adult:stiffness4", "adult:adult"):
         assert cli_main(["report", str(tmp_path / "adult"), "--pair", bad, "--out", str(tmp_path / "bad")]) == 2
@@ -262,6 +354,65 @@ def test_report_on_a_tiny_real_run(tmp_path):
     assert "| adult | 3 | 2 |" in at2 and "| mass0.125 | 3 | 2 |" in at2
     assert "As of generation 2" in at2 and "adult seed 4" in at2
     assert cli_main(["report", str(tmp_path / "adult"), "--at", "9", "--out", str(tmp_path / "at9")]) == 2
+
+
+def _cells(report, first_cell, section=""):
+    """The cells of the report's table row starting with ``first_cell`` (after ``section``, if given)."""
+    text = report.split(section, 1)[1] if section else report
+    row = next(line for line in text.splitlines() if line.startswith(f"| {first_cell} |"))
+    return [cell.strip() for cell in row.strip("|").split("|")]
+
+
+def test_report_adds_the_first_window_after_at_and_holm_p_values(tmp_path):
+    """--at 2 on runs of 52 generations whose development ends at 2: the final fitness of
+    generations 3-52 too, worked out from the records; Holm p over the family of both windows."""
+    common = ["--generations", "52", "--seeds", "1-2", "--population", "1+2", "--episode-time", "12",
+              "--checkpoint-every", "52", "--quiet"]
+    assert cli_main(["evolve", "--schedule", "adult", "--out", str(tmp_path / "adult")] + common) == 0
+    assert cli_main(["evolve", "--schedule", "mass:0.125@2", "--out", str(tmp_path / "mass")] + common) == 0
+    assert cli_main(["report", str(tmp_path / "adult"), str(tmp_path / "mass"), "--at", "2",
+                     "--out", str(tmp_path / "at2")]) == 0
+    report = (tmp_path / "at2" / "report.md").read_text()
+    records = load_records(tmp_path / "adult", tmp_path / "mass")
+    # by hand: per run, the mean of the ten best fitnesses of generations 3..52, and whether the best rolled
+    window = records[(records.generation >= 3) & (records.generation <= 52)]
+    hand = {}
+    for (condition, seed), run in window.groupby(["condition", "seed"]):
+        ranked = run.sort_values("fitness", ascending=False)
+        hand[condition, seed] = (ranked.fitness.iloc[:10].mean(), bool(ranked.rolled.iloc[0]))
+    csv = pd.read_csv(tmp_path / "at2" / "final_fitness.csv").set_index(["condition", "seed"])
+    for key, (final, rolled) in hand.items():
+        assert csv.loc[key, "final_after"] == pytest.approx(final, rel=1e-12)
+        assert bool(csv.loc[key, "rolled_after"]) == rolled
+    assert "## First window after generation 2: generations 3–52" in report
+    assert "adult throughout it for the conditions whose development ends by generation 2: adult, mass" in report
+    for condition in ("adult", "mass"):
+        row = _cells(report, condition, "## First window")
+        mean = np.mean([hand[condition, s][0] for s in (1, 2)])
+        assert row[1] == "2" and row[2].startswith(f"{mean:.2f} ± ")
+        assert row[6] == f"{sum(hand[condition, s][1] for s in (1, 2))}/2"
+    # the main table still takes generations 1-2 (as of generation 2)
+    as_of = records[records.generation <= 2].groupby(["condition", "seed"]).fitness.apply(
+        lambda f: f.nlargest(10).mean())
+    np.testing.assert_allclose(csv.final.to_numpy(), as_of.loc[csv.index].to_numpy(), rtol=1e-12)
+    # per run, every number the tables summarise, the champion's among them
+    summary = analysis.genealogy_summary(records[records.generation <= 2]).set_index(["condition", "seed"])
+    np.testing.assert_allclose(csv.champion_fitness, summary.loc[csv.index, "fitness"], rtol=1e-12)
+    np.testing.assert_allclose(csv.genealogy_distance, summary.loc[csv.index, "genealogy_distance"], rtol=1e-12)
+    assert (csv.champion == summary.loc[csv.index, "champion"]).all()
+    # Holm over the family of the two final-fitness tests (mass against adult, in each window)
+    p_main = float(_cells(report, "mass", "seed by seed")[4])
+    p_after = float(_cells(report, "mass", "## First window")[4].split()[0])
+    holm = analysis.holm([p_main, p_after])
+    assert "family of the report's 2 final-fitness tests" in report
+    assert float(_cells(report, "mass", "seed by seed")[5]) == pytest.approx(holm[0], rel=1e-2)
+    assert float(_cells(report, "mass", "## First window")[5].split()[0]) == pytest.approx(holm[1], rel=1e-2)
+    # as of generation 3, the window 4-53 is not all there: said, and no window
+    assert cli_main(["report", str(tmp_path / "adult"), str(tmp_path / "mass"), "--at", "3",
+                     "--out", str(tmp_path / "at3")]) == 0
+    at3 = (tmp_path / "at3" / "report.md").read_text()
+    assert "First window" not in at3 and "reported once every run here has reached generation 53" in at3
+    assert "final_after" not in pd.read_csv(tmp_path / "at3" / "final_fitness.csv")
 
 
 def test_evo_devo_growth_within_an_episode():
@@ -295,26 +446,20 @@ def test_population_best_without_and_with_reevaluation():
     assert best.loc[3] == 3 and best.loc[5] == 23
 
 
-def test_voxel_report(tmp_path):
+def test_voxel_report(tmp_path, monkeypatch):
     frames = []
     for seed in range(1, 7):
         frames.append(synthetic_run("evo", seed, 40, fitness=lambda g, i, s=seed: g * 0.5 + i + s))
         frames.append(synthetic_run("devo-evo", seed, 40, fitness=lambda g, i, s=seed: g * 1.0 + i + s))
     frame = pd.concat(frames, ignore_index=True)
     table = analysis.population_best(frame)
-    bands = analysis._median_bands(table, 0.95, 2000)
+    bands = analysis.figures._median_bands(table, 0.95, 2000)
     x, median, low, high = bands["devo-evo"]
     assert median[-1] == pytest.approx(40 + 3 + 3.5)                    # g + best member + median seed
     assert (low <= median).all() and (median <= high).all() and (high - low).max() > 0
 
-    def fake_load(*dirs, **kwargs):
-        return frame
-
-    original, analysis.load_records = analysis.load_records, fake_load
-    try:
-        path = analysis.voxel_report(["evo", "devo-evo"], tmp_path, development_end=20)
-    finally:
-        analysis.load_records = original
+    monkeypatch.setattr(analysis.voxel, "load_records", lambda *dirs, **kwargs: frame)
+    path = analysis.voxel_report(["evo", "devo-evo"], tmp_path, development_end=20)
     text = path.read_text()
     for name in ("median_fitness", "trajectories"):
         assert (tmp_path / f"{name}.png").stat().st_size > 5_000
@@ -324,7 +469,7 @@ def test_voxel_report(tmp_path):
     assert "6/6" in text and "0/6" in text                     # devo-evo > 30 body lengths, evo below
 
 
-def test_voxel_figures_count_negative_fitness_as_zero_and_the_csv_keeps_the_sign(tmp_path):
+def test_voxel_figures_count_negative_fitness_as_zero_and_the_csv_keeps_the_sign(tmp_path, monkeypatch):
     """Kriegman's plot_main.py: df.fitness <= 0 -> 0 before the medians."""
     frames = [synthetic_run("evo", seed, 10, n=2, fitness=lambda g, i, s=seed: -5.0 + s * 0.1 + i)
               for seed in range(1, 4)]
@@ -335,11 +480,8 @@ def test_voxel_figures_count_negative_fitness_as_zero_and_the_csv_keeps_the_sign
     assert np.allclose(ax.get_lines()[0].get_ydata(), 0.0)
     ax = analysis.figure_trajectories(best).axes[0]
     assert all(np.allclose(line.get_ydata(), 0.0) for line in ax.get_lines() if len(line.get_ydata()) > 2)
-    original, analysis.load_records = analysis.load_records, lambda *dirs, **kwargs: frame
-    try:
-        text = analysis.voxel_report(["evo"], tmp_path).read_text()
-    finally:
-        analysis.load_records = original
+    monkeypatch.setattr(analysis.voxel, "load_records", lambda *dirs, **kwargs: frame)
+    text = analysis.voxel_report(["evo"], tmp_path).read_text()
     assert "| evo | 3 | 0.00 [0.00, 0.00] |" in text and "counts as 0" in text
     assert (pd.read_csv(tmp_path / "population_best.csv").best < 0).all()
 
