@@ -18,7 +18,7 @@ from pathlib import Path
 
 import gymnasium as gym
 
-from agents import records
+from agents import migrations, records
 from agents.executors import COHORT_LANES, run_many
 from agents.plugins import resolve_env_id
 from agents.runner import RunConfig, resolve_optimizer, run_state
@@ -208,7 +208,7 @@ def status(paths) -> list[str]:
 
 
 def _run_configs(dirs) -> list[dict]:
-    return [records.read_json(run / records.CONFIG, "config")["run"]
+    return [migrations.read_config(run)[0]["run"]
             for d in dirs for run in _run_folders(d)[:1] if (run / records.CONFIG).exists()]
 
 
@@ -250,7 +250,7 @@ def replay(run_dir, video, generation=None, seed: int = 0) -> dict:
     run = Path(run_dir)
     if not (run / records.CONFIG).exists():
         raise ValueError(f"{run} is not a run folder (no {records.CONFIG}); give one such as runs/adult/seed_0001")
-    config = RunConfig.from_dict(records.read_json(run / records.CONFIG, "config")["run"])
+    config = RunConfig.from_dict(migrations.read_config(run)[0]["run"])
     frame = records.load_records(run)
     generation = int(frame.generation.max() if generation is None else generation)
     rows = frame[frame.generation == generation]

@@ -417,7 +417,7 @@ def test_report_adds_the_first_window_after_at_and_holm_p_values(tmp_path):
 
 def test_evo_devo_growth_within_an_episode():
     from devoevo_gym import Morphology
-    from devoevo_gym.envs.starfish import _gait_world, growth_size, run_gaits
+    from devoevo_gym.robots.starfish import _gait_world, growth_size, run_gaits
     from devoevo_gym.robots import starfish as sf
 
     assert [float(growth_size(t, 0.5, 1.0)) for t in (0, 10, 25, 40, 60)] == [0.5, 0.5, 0.75, 1.0, 1.0]

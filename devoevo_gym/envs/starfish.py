@@ -12,10 +12,6 @@ from devoevo_gym.envs.base import ClosedLoopEnv, ClosedLoopVectorEnv, GaitEnv, G
 from devoevo_gym.robots import starfish as sf
 from devoevo_gym.robots.starfish import StarfishRobot
 
-# the starfish's simulation, where the tools and tests have always found it
-from devoevo_gym.robots.starfish import (OBS_SIZE, _gait_world, draw_starfish, growth_size,  # noqa: F401, E402
-                                         make_world, run_gaits)
-
 
 class StarfishGaitEnv(GaitEnv):
     """The paper's task: one step evaluates a whole 60 s open-loop gait.

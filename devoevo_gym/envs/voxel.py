@@ -13,11 +13,6 @@ from devoevo_gym.envs.base import ClosedLoopEnv, ClosedLoopVectorEnv, GaitEnv, G
 from devoevo_gym.robots import voxel as vx
 from devoevo_gym.robots.voxel import VoxelRobot
 
-# the voxel robot's simulation, where the tools and tests have always found it
-from devoevo_gym.robots.voxel import (EPISODE_STEPS, GROWTH_STEPS, N_VOXELS, SETTLE_STEPS,  # noqa: F401, E402
-                                      draw_voxel_robot, grow_and_settle, make_world, run_voxel_gaits)
-
-VOXEL_OBS_SIZE = vx.OBS_SIZE
 GAIT_FPS = round(1 / (vx.FRAME_STEPS * vx.DT))
 
 
