@@ -25,9 +25,18 @@ Self-collision is modelled as evosoro runs it (``SelfColEnabled`` 1,
 ``ColSystem`` 3, ``CollisionHorizon`` 2): surface voxels more than three bonds
 apart repel with ``E L`` times their overlap of 0.75 (s1 + s2), from a
 candidate list refreshed whenever the fastest voxel has moved half a lattice
-step since the last refresh.  Volume effects,
-plasticity, failure and Voxelyze's maximum-velocity limit are off in
-Kriegman's runs and are not implemented.
+step since the last refresh.  Volume effects, plasticity, failure and
+Voxelyze's maximum-velocity limit are off in Kriegman's runs and are not
+implemented.  Like Voxelyze, the kernel computes in double precision but
+rounds each voxel's phases and sizes to float32, which is how Voxelyze stores
+them.
+
+Checked against a build of Voxelyze from Kriegman's sources: finalDistY agrees
+to 3.3e-6 voxels at worst over 40 random adult evo gaits, to 1.7e-5 over 20 at
+mass 0.1 (rolling gaits included), and to 4.7e-6 over 6 evo-devo gaits
+(``docs/voxelyze.md``).  Cost: about 0.9-1.0 s of CPU per 10.5 s adult
+evaluation (42 149 steps), whatever the batch size, because the per-lane code
+is scalar.
 
 Data layout (``N`` voxels, ``E`` bonds, ``B`` lanes):
 
