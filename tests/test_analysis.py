@@ -517,3 +517,62 @@ def test_the_voxel_reproduction_example_runs_end_to_end(tmp_path):
     for condition in ("evo", "evo-devo", "devo-evo-0.1"):
         assert f"| {condition} | 2 |" in text
     assert "test of `devo-evo-0.1` against" in text
+
+
+def test_obrien_fleming_boundaries_are_the_published_ones():
+    """O'Brien & Fleming's constants (e.g. Jennison & Turnbull, Table 2.3): two looks at a
+    two-sided 0.05: 2.797, 1.977; three: 3.471, 2.454, 2.004.  The README's threshold for the
+    40-seed headline (two looks at 0.01) is 3.648 then 2.580, nominal p 0.00026 and 0.0099."""
+    from scipy import stats
+
+    from agents.analysis.statistics import obrien_fleming
+
+    np.testing.assert_allclose(obrien_fleming(2, 0.05), [2.797, 1.977], atol=6e-4)
+    np.testing.assert_allclose(obrien_fleming(3, 0.05), [3.471, 2.454, 2.004], atol=6e-4)
+    np.testing.assert_allclose(obrien_fleming(1, 0.05), [stats.norm.isf(0.025)], atol=1e-8)
+    bounds = obrien_fleming(2, 0.01)
+    np.testing.assert_allclose(bounds, [3.648, 2.580], atol=6e-4)
+    np.testing.assert_allclose(2 * stats.norm.sf(bounds), [0.00026, 0.0099], rtol=0.02)
+    with pytest.raises(ValueError):
+        obrien_fleming(0, 0.01)
+
+
+def test_the_headline_test_waits_for_all_40_pairs(tmp_path, capsys):
+    """examples/headline_test.py takes seeds 1-20 from the committed per-run values and makes
+    no test (prints no p) until all 40 pairs have reached generation 1000."""
+    import importlib.util
+
+    path = Path(__file__).parents[1] / "examples" / "headline_test.py"
+    spec = importlib.util.spec_from_file_location("headline_test", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.main([str(tmp_path)]) == 1
+    out = capsys.readouterr().out
+    assert "20 of 40" in out and "40 values from final_fitness.csv" in out and "p =" not in out
+
+
+def test_the_headline_test_on_40_pairs_applies_the_sequential_threshold(monkeypatch, capsys):
+    """With 40 pairs in, the primary test is the paired Wilcoxon on all 40 against 0.0099, the
+    replication the same on seeds 21-40 against 0.01 (known values made to fall between them)."""
+    import importlib.util
+
+    from scipy import stats
+
+    path = Path(__file__).parents[1] / "examples" / "headline_test.py"
+    spec = importlib.util.spec_from_file_location("headline_test", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    rng = np.random.default_rng(4)
+    adult = rng.normal(500, 50, 40)
+    muscle = adult + rng.normal(30, 60, 40)
+    table = pd.DataFrame({"condition": ["adult"] * 40 + ["muscle0.5"] * 40, "seed": list(range(1, 41)) * 2,
+                          "final": np.concatenate([adult, muscle])})
+    sources = {(c, s): "run folder" for c, s in table[["condition", "seed"]].itertuples(index=False)}
+    monkeypatch.setattr(module, "per_run_finals", lambda study: (table, sources))
+    assert module.main(["unused"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    p_all = stats.wilcoxon(adult, muscle).pvalue
+    p_rep = stats.wilcoxon(adult[20:], muscle[20:]).pvalue
+    assert f"p = {p_all:.3g}" in out[1] and f"p = {p_rep:.3g}" in out[2]
+    assert ("not significant" in out[1]) == (p_all >= 0.00989) and out[1].endswith("at 0.009892")
+    assert ("not significant" in out[2]) == (p_rep >= 0.01) and out[2].endswith("at 0.01")

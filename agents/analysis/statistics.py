@@ -197,6 +197,39 @@ def holm(pvalues) -> np.ndarray:
     return out
 
 
+def obrien_fleming(looks: int = 2, alpha: float = ALPHA) -> np.ndarray:
+    """O'Brien-Fleming boundaries for ``looks`` equally spaced looks at one question (two-sided).
+
+    Look k of K (information k / K) rejects when |Z_k| > c sqrt(K / k), with c chosen so
+    that the chance of any rejection under the null is ``alpha`` (O'Brien & Fleming 1979):
+    the Z_k of accumulating data are jointly normal with corr(Z_j, Z_k) = sqrt(j / k).
+
+    :returns: (looks,) the |Z| boundaries; ``2 * norm.sf(bound)`` are the nominal p-values.
+    """
+    looks = int(looks)
+    if looks < 1 or not 0 < alpha < 1:
+        raise ValueError(f"need looks >= 1 and 0 < alpha < 1, got {looks}, {alpha}")
+    k = np.arange(1, looks + 1)
+    cov = np.sqrt(np.minimum.outer(k, k) / np.maximum.outer(k, k))
+    null = stats.multivariate_normal(mean=np.zeros(looks), cov=cov, allow_singular=True)
+
+    def crossing(c):
+        bound = c * np.sqrt(looks / k)
+        if looks == 1:
+            return 2 * stats.norm.sf(c)
+        # P(|Z_k| < bound_k for every k), by inclusion-exclusion over the box's corners
+        inside = 0.0
+        for signs in np.ndindex(*(2,) * looks):
+            corner = np.where(np.array(signs) == 1, -bound, bound)
+            inside += (-1) ** sum(signs) * null.cdf(corner)
+        return 1.0 - inside
+
+    from scipy.optimize import brentq
+
+    c = brentq(lambda c: crossing(c) - alpha, 0.5, 10.0, xtol=1e-10)
+    return c * np.sqrt(looks / k)
+
+
 # --- p-values in tables ---------------------------------------------------------
 
 def _p(p: float) -> str:
