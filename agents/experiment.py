@@ -95,9 +95,9 @@ def condition_tasks(out, schedule, generations, seeds, population=None, optimize
     kwargs = optimizer_options(optimizer, population, env_id, encoding, optimizer_kwargs)
     name = condition or out.name
     options = robot_of(env_id).gait_options
-    for name, value in (("episode_time", episode_time), ("encoding", encoding), ("model", model)):
-        if value is not None and options is not None and name not in options:
-            raise ValueError(f"{env_id} takes no {name} (its gait options: {', '.join(options) or 'none'})")
+    for option, value in (("episode_time", episode_time), ("encoding", encoding), ("model", model)):
+        if value is not None and options is not None and option not in options:
+            raise ValueError(f"{env_id} takes no {option} (its gait options: {', '.join(options) or 'none'})")
     env_kwargs = {} if episode_time is None else {"episode_time": float(episode_time)}
     if encoding is not None:
         env_kwargs["encoding"] = encoding

@@ -40,9 +40,17 @@ COMMITTED = Path(__file__).resolve().parents[1] / "docs" / "science" / "figure3"
 def per_run_finals(study: Path) -> tuple[pd.DataFrame, dict]:
     """``condition, seed, final`` of every run that has reached generation 1000, and where each came from."""
     frames, sources = [], {}
-    folders = [study / c for c in CONDITIONS if (study / c).is_dir()]
-    if folders:
-        frame, _ = as_of(load_records(*folders), GENERATION)
+    loaded = []
+    for folder in (study / c for c in CONDITIONS if (study / c).is_dir()):
+        try:
+            loaded.append(load_records(folder))
+        except FileNotFoundError:                   # no records yet
+            pass
+    try:
+        frame = as_of(pd.concat(loaded, ignore_index=True), GENERATION)[0] if loaded else None
+    except ValueError:                              # no run at generation 1000 yet
+        frame = None
+    if frame is not None:
         measured = final_fitness(frame)[["condition", "seed", "final"]]
         frames.append(measured)
         sources.update({(c, int(s)): "run folder" for c, s in measured[["condition", "seed"]].itertuples(index=False)})

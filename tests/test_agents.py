@@ -612,6 +612,7 @@ def test_the_headline_file_extends_the_figure_3_runs_to_40_seeds(tmp_path):
     first = {d.parent.name: c for c, d in figure3}
     for config, run_dir in headline:
         assert run_dir.parent.name in first and run_dir.name == f"seed_{config.seed:04d}"
+        assert config.condition == run_dir.parent.name                      # what the folders recorded
         assert dataclasses.replace(config, seed=1) == dataclasses.replace(first[run_dir.parent.name], seed=1)
 
 

@@ -549,6 +549,14 @@ def test_the_headline_test_waits_for_all_40_pairs(tmp_path, capsys):
     assert module.main([str(tmp_path)]) == 1
     out = capsys.readouterr().out
     assert "20 of 40" in out and "40 values from final_fitness.csv" in out and "p =" not in out
+    # part-way: a condition folder with runs short of generation 1000, another with no records yet
+    from agents.runner import RunConfig, run_evolution
+
+    run_evolution(RunConfig(seed=21, generations=2, env_kwargs={"episode_time": 12.0}),
+                  tmp_path / "adult" / "seed_0021")
+    (tmp_path / "muscle0.5" / "seed_0021").mkdir(parents=True)
+    assert module.main([str(tmp_path)]) == 1
+    assert "20 of 40" in capsys.readouterr().out
 
 
 def test_the_headline_test_on_40_pairs_applies_the_sequential_threshold(monkeypatch, capsys):
