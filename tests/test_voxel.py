@@ -466,11 +466,14 @@ def test_the_voxelyze_model_through_the_gait_envs_and_the_runner(tmp_path):
     _, fitness, _, _, info = vec.step(g)
     genes = voxel.decode(g.astype(np.float64))
     sizes, phases = (vz.from_lattice_order(genes[k]).T for k in ("size_start", "phase_start"))
-    direct = vz.run_evo_gaits(sizes, phases, params=[vz.VoxelyzeParams(), vz.VoxelyzeParams(mass_factor=0.5)])
-    assert np.array_equal(fitness, direct["fitness"]) and np.array_equal(info["revolutions"], direct["revolutions"])
-    single = gym.make("DevoEvo/VoxelGait-v0", model="voxelyze", morphology=Morphology(mass=0.5))
+    for lane, params in ((0, vz.VoxelyzeParams()), (1, vz.VoxelyzeParams(mass_factor=0.5))):
+        # each lane as the port runs it alone, at its own mass's step (not the batch's smallest)
+        direct = vz.run_evo_gaits(sizes[:, [lane]], phases[:, [lane]], params=params)
+        assert fitness[lane] == direct["fitness"][0] and info["revolutions"][lane] == direct["revolutions"][0]
+    single = gym.make("DevoEvo/VoxelGait-v0", model="voxelyze")
     single.reset(seed=0)
-    assert single.step(g[1])[1] == fitness[1]
+    assert single.step(g[0])[1] == fitness[0]
+    assert single.metadata["render_modes"] == []
     # the morphology's meaning, and what the model refuses
     p = voxel.voxelyze_params(Morphology(mass=0.1, stiffness=2.0, gravity=0.5))
     assert (p.mass_factor, p.young, p.gravity) == (0.1, 1e7, -9.81 * 0.5)
@@ -481,7 +484,8 @@ def test_the_voxelyze_model_through_the_gait_envs_and_the_runner(tmp_path):
     with pytest.raises(ValueError, match="does not render"):
         gym.make("DevoEvo/VoxelGait-v0", model="voxelyze", render_mode="rgb_array")
     with pytest.raises(ValueError, match="unknown voxel model"):
-        gym.make("DevoEvo/VoxelGait-v0", model="beams")
+        gym.make("DevoEvo/VoxelGait-v0", model="beams", render_mode="rgb_array")
+    gym.make("DevoEvo/VoxelGait-v0", model="voxelyze", solver=voxel.CONVERGED_SOLVER.settings)    # spelled out
     # a run on it: killed at generation 2, after generation 1's checkpoint, resumed: the same records
     config = RunConfig(seed=1, generations=2, env_id="DevoEvo/VoxelGait-v0", optimizer="afpo",
                        optimizer_kwargs={"population": 2, "rate_groups": voxel.rate_groups()},

@@ -73,9 +73,12 @@ class VoxelGaitEnv(GaitEnv):
 
     def __init__(self, encoding: str = "evo", morphology=None, render_mode=None, solver=None,
                  model: str = "lattice"):
-        if model != "lattice" and render_mode is not None:
-            raise ValueError(f"model={model!r} does not render yet: render with model='lattice'")
-        super().__init__(VoxelRobot(solver, encoding, model), morphology, render_mode)
+        robot = VoxelRobot(solver, encoding, model)
+        if model != "lattice":
+            if render_mode is not None:
+                raise ValueError(f"model={model!r} does not render yet: render with model='lattice'")
+            self.metadata = dict(self.metadata, render_modes=[])
+        super().__init__(robot, morphology, render_mode)
 
 
 class VoxelGaitVectorEnv(GaitVectorEnv):

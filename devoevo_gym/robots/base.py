@@ -51,7 +51,7 @@ def new_key(rng: np.random.Generator) -> np.uint64:
     return rng.integers(np.iinfo(np.uint64).max, dtype=np.uint64, endpoint=True)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GaitResult(Mapping):
     """Per-lane results of whole gait episodes, each an (n,) array.
 

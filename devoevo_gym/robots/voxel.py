@@ -421,12 +421,22 @@ def run_voxelyze_gaits(morphologies, genes: dict) -> GaitResult:
     evo_devo = not (np.array_equal(genes["size_start"], genes["size_end"])
                     and np.array_equal(genes["phase_start"], genes["phase_end"]))
     order = voxelyze.from_lattice_order
-    final = dict(final_sizes=order(genes["size_end"]).T, final_phases=order(genes["phase_end"]).T) if evo_devo else {}
-    result = voxelyze.run_evo_gaits(order(genes["size_start"]).T, order(genes["phase_start"]).T,
-                                    params=[voxelyze_params(m) for m in morphologies], **final)
-    return GaitResult(fitness=result["fitness"], distance=result["distance"], revolutions=result["revolutions"],
-                      rolled=np.abs(result["revolutions"]) >= VoxelRobot.rolling_revolutions,
-                      finite=result["finite"])
+    morphologies = [Morphology.coerce(m) for m in morphologies]
+    out = {k: np.zeros(len(morphologies), dtype=bool if k == "finite" else float)
+           for k in ("fitness", "distance", "revolutions", "finite")}
+    # one batch per morphology: Voxelyze's step follows the mass, and a batch takes one step,
+    # so a lane's result must not depend on the morphologies beside it
+    for morphology in dict.fromkeys(morphologies):
+        lanes = np.array([i for i, m in enumerate(morphologies) if m == morphology])
+        part = {k: v[lanes] for k, v in genes.items()}
+        final = (dict(final_sizes=order(part["size_end"]).T, final_phases=order(part["phase_end"]).T)
+                 if evo_devo else {})
+        result = voxelyze.run_evo_gaits(order(part["size_start"]).T, order(part["phase_start"]).T,
+                                        params=voxelyze_params(morphology), **final)
+        for k in out:
+            out[k][lanes] = result[k]
+    return GaitResult(fitness=out["fitness"], distance=out["distance"], revolutions=out["revolutions"],
+                      rolled=np.abs(out["revolutions"]) >= VoxelRobot.rolling_revolutions, finite=out["finite"])
 
 
 class VoxelRobot(Robot):
@@ -463,7 +473,7 @@ class VoxelRobot(Robot):
     def __init__(self, solver=None, encoding: str = "evo", model: str = "lattice"):
         if model not in MODELS:
             raise ValueError(f"unknown voxel model {model!r}; use one of {MODELS}")
-        if model == "voxelyze" and self.resolve_solver(solver) is not CONVERGED_SOLVER:
+        if model == "voxelyze" and self.resolve_solver(solver).settings != CONVERGED_SOLVER.settings:
             raise ValueError("the voxelyze model integrates as Voxelyze does (explicit, DtFrac 0.35 of its "
                              "stable step): solver= other than 'converged' applies to the lattice model only")
         self.genes = n_genes(encoding)
