@@ -10,7 +10,7 @@ format  written by                                  ``_config.json``
 0       0.1.0, before the solver was a setting      ``run`` without ``solver``
 1       0.1.x                                       ``run["solver"]``, no ``solver_settings``
 2       0.2.0 to 0.3.0                              ``solver_settings``: the solver spelled out
-3       0.3.0 with this module, and later           ``format_version: 3``
+3       0.4.0 and later                             ``format_version: 3``
 ======  ==========================================  ===============================================
 
 :func:`read_config` reads a folder's config and applies, in order, the

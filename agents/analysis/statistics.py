@@ -163,12 +163,16 @@ def tost_paired(a, b, margin: float, method: str = "t", alpha: float = ALPHA) ->
             half = stats.sem(d) * stats.t.ppf(1 - alpha, len(d) - 1)
             out["ci"] = (float(out["mean_difference"] - half), float(out["mean_difference"] + half))
     elif method == "wilcoxon":
-        if len(d) >= 1:
+        # a shifted difference of all zeros has no signed rank: its p stays NaN
+        if len(d) >= 1 and np.any(d + margin != 0):
             out["p_lower"] = float(stats.wilcoxon(d + margin, alternative="greater").pvalue)
+        if len(d) >= 1 and np.any(d - margin != 0):
             out["p_upper"] = float(stats.wilcoxon(d - margin, alternative="less").pvalue)
     else:
         raise ValueError(f"method is 't' or 'wilcoxon', got {method!r}")
-    out["p"] = max(out["p_lower"], out["p_upper"])
+    # both one-sided tests must reject: NaN (a test not made) means no equivalence
+    out["p"] = (float("nan") if np.isnan(out["p_lower"]) or np.isnan(out["p_upper"])
+                else max(out["p_lower"], out["p_upper"]))
     out["equivalent"] = bool(out["p"] < alpha)
     return out
 
@@ -185,6 +189,8 @@ def holm(pvalues) -> np.ndarray:
     test) stays NaN and does not count in m.
     """
     p = np.asarray(pvalues, dtype=float)
+    if np.isinf(p).any():
+        raise ValueError(f"p-values lie in [0, 1], got {p[np.isinf(p)].tolist()}")
     finite = p[np.isfinite(p)]
     if ((finite < 0) | (finite > 1)).any():
         raise ValueError(f"p-values lie in [0, 1], got {finite[(finite < 0) | (finite > 1)].tolist()}")
