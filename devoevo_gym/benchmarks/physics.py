@@ -52,8 +52,9 @@ def default_cache() -> Path:
 
 @functools.cache
 def engine_fingerprint(solver: Solver, robot: str = "starfish") -> str:
-    """A hash of what the engine computes with ``solver``: 400 steps (settling, then gaits
-    with motor noise) of three starfish, or 400 steps of two voxel robots settling.
+    """A hash of what the engine computes with ``solver``: three starfish gaits with motor noise
+    (``run_gaits(steps=400)``, which runs through the settling, to step 1885, and stops there),
+    or 400 steps of two voxel robots settling.
 
     Cached results are keyed by it: a change of the engine's numerics recomputes them, a
     change that keeps every bit (a refactor, a faster kernel) does not.
