@@ -9,7 +9,7 @@ for the default solver at batch sizes 1, 20, 64 and 256 and for the paper's
 literal setting at batch 20 (and the default at mass 1/8, whose rigid links
 take 8 substeps, and on a batch of 20 different morphologies, which cannot share their
 coefficients as a generation's robots do), spring updates per second, a 10.5 s voxel-robot
-evaluation at batch 30 (both solvers), the start-up time of a fresh process
+evaluation at batch 30 (both solvers) and on the port of Voxelyze (``model="voxelyze"``, batch 31), the start-up time of a fresh process
 (numba's on-disk cache), and each peer at its converged setting and at one
 substep: all as ratios to the default solver at batch 20, medians of repeats.
 """
@@ -91,6 +91,16 @@ def voxel(batch: int = 30, repeats: int = 3, seed: int = 0, solver=DEFAULT_SOLVE
     return {"s_per_eval": seconds / batch, "voxel_steps_per_s": EPISODE_STEPS * int(np.prod(vx.LATTICE)) * batch / seconds}
 
 
+def voxelyze(batch: int = 31, repeats: int = 1, seed: int = 0, mass: float = 1.0) -> dict:
+    """CPU seconds per 10.5 s evaluation of the voxel robot's ``model="voxelyze"`` (the port of
+    Voxelyze: explicit steps at DtFrac 0.35, 42 149 of them at adult mass), median of repeats."""
+    from devoevo_gym.robots import voxel as vx
+
+    genes = vx.decode(np.random.default_rng(seed).random((batch, vx.n_genes("evo"))))
+    seconds = _median_cpu(lambda: vx.run_voxelyze_gaits([Morphology(mass=mass)] * batch, genes), repeats)
+    return {"s_per_eval": seconds / batch}
+
+
 def startup_seconds() -> float:
     """Wall time for a fresh process to import the package and finish one evaluation."""
     code = ("import numpy as np, gymnasium as gym, devoevo_gym\n"
@@ -140,6 +150,10 @@ def main(argv=None):
         print(f"{'voxel robot 4x4x3, ' + solver + ', batch 30':44s} {v['s_per_eval'] * 1e3:12.2f} "
               f"{1 / v['s_per_eval']:13.1f} {'':13s} {v['s_per_eval'] / reference:13.2f}x   "
               f"{v['voxel_steps_per_s']:.3g} voxel-steps/s")
+    if not args.quick:          # Kriegman's own dynamics, ported (issue 26's target: 15 ms at batch 31)
+        v = voxelyze(31)
+        print(f"{'voxel robot, model=voxelyze, batch 31':44s} {v['s_per_eval'] * 1e3:12.2f} "
+              f"{1 / v['s_per_eval']:13.1f} {'':13s} {v['s_per_eval'] / reference:13.2f}x")
 
     if not args.no_peers:
         from devoevo_gym.benchmarks import peers
