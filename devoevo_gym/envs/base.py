@@ -76,7 +76,22 @@ class HumanViewer:
             self.figure = None
 
 
-class _SingleRobotEnv(gym.Env):
+class _RobotView:
+    """What every env tells of its robot's configuration."""
+
+    robot: Robot
+
+    @property
+    def solver(self):
+        """The physics solver the robot simulates with."""
+        return self.robot.solver
+
+    @property
+    def motor_noise(self) -> bool:
+        return self.robot.motor_noise
+
+
+class _SingleRobotEnv(_RobotView, gym.Env):
     """Morphology bookkeeping and the human viewer of the single envs."""
 
     def __init__(self, robot: Robot, morphology=None, render_mode=None):
@@ -87,15 +102,6 @@ class _SingleRobotEnv(gym.Env):
         self._pending = Morphology.coerce(morphology) if morphology is not None else Morphology()
         self.morphology = self._pending
         self._viewer = HumanViewer(self.metadata["render_fps"]) if render_mode == "human" else None
-
-    @property
-    def solver(self):
-        """The physics solver the robot simulates with."""
-        return self.robot.solver
-
-    @property
-    def motor_noise(self) -> bool:
-        return self.robot.motor_noise
 
     def set_morphology(self, morphology) -> None:
         """Use ``morphology`` from the next reset on."""
@@ -110,7 +116,7 @@ class _SingleRobotEnv(gym.Env):
             self._viewer.close()
 
 
-class _RobotVectorEnv(VectorEnv):
+class _RobotVectorEnv(_RobotView, VectorEnv):
     """Seeding and morphology bookkeeping of the vector envs."""
 
     def __init__(self, robot: Robot, num_envs: int, morphology=None):
@@ -122,9 +128,6 @@ class _RobotVectorEnv(VectorEnv):
         self._pending = [adult] * self.num_envs
         self.morphologies = list(self._pending)
         self._rngs = [seeding.np_random()[0] for _ in range(self.num_envs)]
-
-    solver = _SingleRobotEnv.solver
-    motor_noise = _SingleRobotEnv.motor_noise
 
     def set_morphology(self, morphology, indices=None) -> None:
         """Use ``morphology`` for the sub-envs ``indices`` (default all) from their next reset.
@@ -369,7 +372,7 @@ class ClosedLoopEnv(_ClosedLoopLanes, _SingleRobotEnv):
     _NO_RESET = np.zeros(1, dtype=bool)
 
     def __init__(self, robot: Robot, morphology=None, frame_skip: int = 10, render_mode=None):
-        self.robot = robot
+        self.robot = robot                      # _init_lanes reads it
         self.observation_space = self._init_lanes(frame_skip)
         self.action_space = robot.command_space
         self.metadata = dict(self.metadata, render_fps=max(1, round(1 / (self.frame_skip * robot.dt))))
