@@ -4,6 +4,7 @@ import itertools
 
 import numpy as np
 import pytest
+from numba import njit
 
 from devoevo_gym.physics import voxelyze as vz
 
@@ -252,3 +253,74 @@ def test_reproduces_voxelyze_evo_devo():
     size = lambda v: np.maximum(0.25, 1 + 0.75 * order(v))          # noqa: E731
     out = vz.run_evo_gaits(size(s0), order(p0), final_sizes=size(s1), final_phases=order(p1))
     assert out["distance"][0] * 4 == pytest.approx(-0.784069, abs=1e-5)
+
+
+# the branch-free scalar functions that let the lane loops vectorise, against libm
+
+@njit(error_model="numpy")
+def _rotvecs(q):
+    out = np.empty((len(q), 3))
+    for k in range(len(q)):
+        out[k] = vz._rotvec(q[k, 0], q[k, 1], q[k, 2], q[k, 3])
+    return out
+
+
+@njit(error_model="numpy")
+def _sines(x):
+    out = np.empty_like(x)
+    for k in range(len(x)):
+        out[k] = vz._sin(x[k])
+    return out
+
+
+def _voxelyze_rotvec(q):
+    """Vec3D.h ToRotationVector with libm's acos; its small-angle form 2 sqrt((2 - 2w) / (1 - w^2))
+    written as 2 sqrt(2 / (1 + w)), the same function without the cancellation."""
+    w = q[:, 0]
+    sl = 1.0 - w * w
+    wc = np.minimum(w, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.where(sl < vz.SLTHRESH_ACOS2SQRT, 2.0 * np.sqrt(2.0 / (1.0 + wc)), 2.0 * np.arccos(wc) / np.sqrt(sl))
+    return np.where((sl <= 0.0)[:, None], 0.0, q[:, 1:] * f[:, None])
+
+
+def test_rotation_vector_is_voxelyzes():
+    """Every range of w: random rotations (w < 0 included), small angles on both sides of the
+    5.6 degree switch, the identity and a half turn."""
+    rng = np.random.default_rng(0)
+    angle = np.concatenate([rng.uniform(0, 2 * np.pi, 20000), rng.uniform(0, 0.2, 20000), [0.0, np.pi, 1e-9]])
+    axis = rng.normal(size=(len(angle), 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    q = np.column_stack([np.cos(angle / 2), axis * np.sin(angle / 2)[:, None]])
+    ours, ref = _rotvecs(q), _voxelyze_rotvec(q)
+    scale = np.maximum(np.abs(ref).max(axis=1), 1e-300)
+    assert (np.abs(ours - ref).max(axis=1) / scale).max() < 1e-13
+    assert np.array_equal(ours[angle == 0.0], np.zeros((1, 3)))
+    moved = q[:, 0] < 1.0                         # at 1e-9 rad, w rounds to 1: no rotation, as in Voxelyze
+    assert np.array_equal(ours[~moved], np.zeros(((~moved).sum(), 3)))
+    # |rotation vector| = angle, to the 5.6 degree form's 2e-4 (which Voxelyze also applies near
+    # w = -1, an angle near 2 pi, where it is wrong; bonds never turn that far)
+    moved &= q[:, 0] > -0.99
+    assert np.allclose(np.linalg.norm(ours[moved], axis=1), angle[moved], rtol=2e-4)
+
+
+def test_sine_within_two_ulp_over_the_actuation_range():
+    """The actuation's argument, 2 pi (t / T + phase), spans 0 to ~300 over a 10.5 s run."""
+    rng = np.random.default_rng(1)
+    x = np.concatenate([vz.TWO_PI_F * rng.uniform(-2, 50, 200000), np.arange(-8, 400) * np.pi / 4,
+                        rng.uniform(-1, 1, 10000)])
+    ours, ref = _sines(x), np.sin(x)
+    assert (np.abs(ours - ref) <= 2 * np.spacing(np.maximum(np.abs(ref), 1e-3))).all()
+
+
+def test_padded_batches_give_each_lane_its_own_result():
+    """run_evo_gaits pads 5 lanes to 8 (whole registers); lanes 0 and 4 equal their runs alone."""
+    cells, sizes, phases = _random_gaits(5, 5)
+    order = vz.kriegman_cells()
+    assert np.array_equal(cells, order)
+    together = vz.run_evo_gaits(sizes, phases)
+    for k in (0, 4):
+        alone = vz.run_evo_gaits(sizes[:, k:k + 1], phases[:, k:k + 1])
+        assert together["distance"][k] == alone["distance"][0]
+        assert together["revolutions"][k] == alone["revolutions"][0]
+    assert together["distance"].shape == (5,)

@@ -61,7 +61,9 @@ size0, size1       (N, B)        the voxels' start / end size factors (1 = nomin
 phase0, phase1     (N, B)        start / end actuation phases (cycles)
 ext_force          (3, N, B)     external force on each voxel (tests)
 col_a, col_b       (P,)          surface-voxel pairs more than 3 bonds apart
-col_active         (P, B)        True: the pair is on the lane's collision list
+col_list           (P, B)        the pairs (indices into col_a) on the lane's
+                                 collision list, in the first col_count[b] rows
+col_count          (B,)          the length of each lane's list
 col_travel         (B,)          max voxel travel (lattice steps) since the last
                                  refresh of the list (inf: refresh now)
 col_force          (3, N, B)     the step's collision force on each voxel
@@ -74,6 +76,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
+
+from devoevo_gym.physics.kernel import _JIT
+from devoevo_gym.physics.world import REGISTER_BYTES
 
 # Voxelyze's sine uses the float literal 3.1415926f (VXS_Voxel.cpp)
 TWO_PI_F = 2.0 * float(np.float32(3.1415926))
@@ -162,8 +167,56 @@ def lane_constants(params) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------
-# quaternion helpers (scalar, inlined)
+# scalar helpers, inlined into the lane loops.  They have no branches (every
+# condition is a select), so that LLVM vectorises the loops over lanes.
 # ---------------------------------------------------------------------------
+
+# fdlibm's e_asin.c: asin(s) = s + s R(s^2) on [0, 1/2], R a rational approximation
+_PS = (1.66666666666666657415e-01, -3.25565818622400915405e-01, 2.01212532134862925881e-01,
+       -4.00555345006794114027e-02, 7.91534994289814532176e-04, 3.47933107596021167570e-05)
+_QS = (-2.40339491173441421878e+00, 2.02094576023350569471e+00, -6.88283971605453293030e-01,
+       7.70381505559019352791e-02)
+_PIO2 = 1.57079632679489661923
+_PI = 3.14159265358979323846
+_SQRT2 = 1.41421356237309504880
+_SPLIT = 134217729.0                     # 2^27 + 1: Veltkamp's split of a double into two halves
+
+
+@njit(cache=True, inline="always")
+def _asin_r(z):
+    """fdlibm's R(z) = (asin(sqrt z) - sqrt z) / sqrt z, for z in [0, 1/4]."""
+    p = z * (_PS[0] + z * (_PS[1] + z * (_PS[2] + z * (_PS[3] + z * (_PS[4] + z * _PS[5])))))
+    q = 1.0 + z * (_QS[0] + z * (_QS[1] + z * (_QS[2] + z * _QS[3])))
+    return p / q
+
+# fdlibm's k_sin.c, k_cos.c and the medium-range Cody-Waite reduction of e_rem_pio2.c
+_SIN = (-1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04,
+        2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10)
+_COS = (4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05,
+        -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11)
+_INV_PIO2 = 6.36619772367581382433e-01
+_PIO2_1 = 1.57079632673412561417e+00     # the first 33 bits of pi / 2
+_PIO2_2 = 6.07710050630396597660e-11     # the next 33
+_PIO2_2T = 2.02226624879595063154e-21    # pi / 2 - _PIO2_1 - _PIO2_2
+
+
+@njit(cache=True, inline="always")
+def _sin(x):
+    """sin(x) for |x| < 1e5, within 1 ulp (fdlibm's kernels, the quadrant as a select).
+
+    Like :func:`_rotvec`'s acos, a libm call would keep the voxel loop scalar.
+    """
+    fn = np.floor(x * _INV_PIO2 + 0.5)
+    y = ((x - fn * _PIO2_1) - fn * _PIO2_2) - fn * _PIO2_2T          # in [-pi/4, pi/4]
+    z = y * y
+    s = y + (z * y) * (_SIN[0] + z * (_SIN[1] + z * (_SIN[2] + z * (_SIN[3] + z * (_SIN[4] + z * _SIN[5])))))
+    r = z * (_COS[0] + z * (_COS[1] + z * (_COS[2] + z * (_COS[3] + z * (_COS[4] + z * _COS[5])))))
+    t = 0.25 * abs(y) * _SPLIT
+    qx = 0.0 if abs(y) < 0.3 else t - (t - 0.25 * abs(y))         # |y| / 4 to 26 bits: 1 - qx is exact
+    c = (1.0 - qx) - ((0.5 * z - qx) - z * r)
+    quadrant = fn - 4.0 * np.floor(fn * 0.25)
+    return s if quadrant == 0.0 else (c if quadrant == 1.0 else (-s if quadrant == 2.0 else -c))
+
 
 @njit(cache=True, inline="always")
 def _rot_inv(w, x, y, z, fx, fy, fz):
@@ -183,16 +236,30 @@ def _qmul(aw, ax, ay, az, bw, bx, by, bz):
 
 @njit(cache=True, inline="always")
 def _rotvec(w, x, y, z):
-    """Rotation vector (axis * angle) of a unit quaternion (Vec3D.h ToRotationVector)."""
-    sl = 1.0 - w * w
-    if sl <= 0.0:
-        return 0.0, 0.0, 0.0
+    """Rotation vector (axis * angle) of a unit quaternion (Vec3D.h ToRotationVector).
+
+    Voxelyze scales (x, y, z) by f = 2 acos(w) / sqrt(1 - w^2), or by its approximation
+    2 sqrt((2 - 2 w) / (1 - w^2)) = 2 sqrt 2 / sqrt(1 + w) below 5.6 degrees.  Here acos is
+    fdlibm's asin in its three ranges, with u = sqrt(1 + w) and v = sqrt(1 - w), so that
+    sqrt(1 - w^2) = u v cancels against the asin's sqrt: two square roots and three divisions,
+    no libm call, no branch (a call would keep the lane loop scalar).
+    """
     wc = w if w < 1.0 else 1.0
-    if sl < SLTHRESH_ACOS2SQRT:
-        f = 2.0 * np.sqrt((2.0 - 2.0 * wc) / sl)
-    else:
-        f = 2.0 * np.arccos(wc) / np.sqrt(sl)
-    return x * f, y * f, z * f
+    u = np.sqrt(1.0 + wc)
+    v = np.sqrt(1.0 - wc)
+    aw = abs(wc)
+    zr = wc * wc if aw < 0.5 else 0.5 - 0.5 * aw
+    r = _asin_r(zr)
+    sl = 1.0 - w * w
+    near = sl < SLTHRESH_ACOS2SQRT
+    # w >= 1/2: acos = 2 asin(v / sqrt 2), so f = 2 sqrt 2 (1 + r) / u; near 1, Voxelyze's 2 sqrt 2 / u
+    f_u = 2.0 * _SQRT2 * (1.0 if near else 1.0 + r) / u
+    # |w| < 1/2: acos = pi / 2 - asin w; w <= -1/2: acos = pi - 2 asin(u / sqrt 2)
+    angle = _PIO2 - (wc + wc * r) if aw < 0.5 else _PI - _SQRT2 * u * (1.0 + r)
+    f_uv = 2.0 * angle / (u * v)
+    f = f_u if (near | (wc >= 0.5)) else f_uv
+    zero = sl <= 0.0
+    return (0.0 if zero else x * f), (0.0 if zero else y * f), (0.0 if zero else z * f)
 
 
 @njit(cache=True, inline="always")
@@ -204,41 +271,35 @@ def _to_pos_x(px, py, pz):
     quaternion without trigonometry: w = cos(theta / 2) = sqrt((1 + n_x) / 2) and
     sin(theta / 2) / |(n_y, n_z)| = 1 / (2 w).
     """
-    if px == 0.0 and py == 0.0 and pz == 0.0:
-        return 1.0, 0.0, 0.0, 0.0
     yx = py / px
     zx = pz / px
-    if -SMALL_ANGLE_RAD < yx < SMALL_ANGLE_RAD and -SMALL_ANGLE_RAD < zx < SMALL_ANGLE_RAD:
-        y = 0.5 * zx
-        z = -0.5 * yx
-        return 1.0 + 0.5 * (-y * y - z * z), 0.0, y, z
+    ys = 0.5 * zx                            # the small-angle form
+    zs = -0.5 * yx
+    ws = 1.0 + 0.5 * (-ys * ys - zs * zs)
     inv_n = 1.0 / np.sqrt(px * px + py * py + pz * pz)
     nx = px * inv_n
-    if nx < COS_PI_DISCARD:                  # theta > pi - DISCARD_ANGLE_RAD: half a turn about y
-        return 0.0, 0.0, 1.0, 0.0
     w = np.sqrt(0.5 * (1.0 + nx))
     h = 0.5 / w
-    return w, 0.0, pz * inv_n * h, -py * inv_n * h
+    yl = pz * inv_n * h
+    zl = -py * inv_n * h
+    zero = (px == 0.0) & (py == 0.0) & (pz == 0.0)
+    small = (-SMALL_ANGLE_RAD < yx) & (yx < SMALL_ANGLE_RAD) & (-SMALL_ANGLE_RAD < zx) & (zx < SMALL_ANGLE_RAD)
+    flip = nx < COS_PI_DISCARD               # theta > pi - DISCARD_ANGLE_RAD: half a turn about y
+    rw = 1.0 if zero else (ws if small else (0.0 if flip else w))
+    ry = 0.0 if zero else (ys if small else (1.0 if flip else yl))
+    rz = 0.0 if zero else (zs if small else (0.0 if flip else zl))
+    return rw, 0.0, ry, rz
 
 
 @njit(cache=True, inline="always")
-def _to_x(axis, x, y, z):
-    """A vector in the bond's original orientation -> as if the bond pointed along +x (ToXDirBond)."""
-    if axis == 1:
-        return y, -x, z
-    if axis == 2:
-        return z, y, -x
-    return x, y, z
-
-
-@njit(cache=True, inline="always")
-def _from_x(axis, x, y, z):
-    """Inverse of :func:`_to_x` (ToOrigDirBond)."""
-    if axis == 1:
-        return -y, x, z
-    if axis == 2:
-        return -z, y, x
-    return x, y, z
+def _bond_frame(axis):
+    """Voxelyze's ToXDirBond for a bond along ``axis``, as a signed permutation of the world axes:
+    the bond's local (x, y, z) are world (i0, sy i1, sz i2), and ToOrigDirBond is its transpose."""
+    i1 = 0 if axis == 1 else 1
+    i2 = 0 if axis == 2 else 2
+    sy = -1.0 if axis == 1 else 1.0
+    sz = -1.0 if axis == 2 else 1.0
+    return axis, i1, i2, sy, sz
 
 
 # ---------------------------------------------------------------------------
@@ -246,61 +307,63 @@ def _from_x(axis, x, y, z):
 # ---------------------------------------------------------------------------
 
 @njit(cache=True, inline="always")
-def _bond_geometry(axis, e, b, ia, ib, pos, quat, scale, small, update_mode):
+def _bond_geometry(e, b, ia, ib, i0, i1, i2, sy, sz, pos, quat, scale, small):
     """The bond's local deformation (CVXS_BondInternal::CalcLinForce, first half).
 
-    Returns (changed, p2x, p2y, p2z, a1x, a1y, a1z, a2x, a2y, a2z, rw, rx, ry, rz): whether the
-    small-angle mode switched, the deformation and the rotation TotalRot from world
-    (in the bond's +x frame) to the bond's local frame.
+    Returns (is_small, changed, p2x, p2y, p2z, a1x, a1y, a1z, a2x, a2y, a2z, rw, rx, ry, rz):
+    the bond's small-angle mode and whether it switched this step, the deformation and the
+    rotation TotalRot from world (in the bond's +x frame) to the bond's local frame.  Both
+    modes are computed and one is selected.
     """
-    dx, dy, dz = _to_x(axis, pos[0, ib, b] - pos[0, ia, b], pos[1, ib, b] - pos[1, ia, b],
-                       pos[2, ib, b] - pos[2, ia, b])
+    dx = pos[i0, ib, b] - pos[i0, ia, b]
+    dy = sy * (pos[i1, ib, b] - pos[i1, ia, b])
+    dz = sz * (pos[i2, ib, b] - pos[i2, ia, b])
     w1 = quat[0, ia, b]
-    x1, y1, z1 = _to_x(axis, quat[1, ia, b], quat[2, ia, b], quat[3, ia, b])
+    x1 = quat[1 + i0, ia, b]
+    y1 = sy * quat[1 + i1, ia, b]
+    z1 = sz * quat[1 + i2, ia, b]
     w2 = quat[0, ib, b]
-    x2, y2, z2 = _to_x(axis, quat[1, ib, b], quat[2, ib, b], quat[3, ib, b])
+    x2 = quat[1 + i0, ib, b]
+    y2 = sy * quat[1 + i1, ib, b]
+    z2 = sz * quat[1 + i2, ib, b]
     px, py, pz = _rot_inv(w1, x1, y1, z1, dx, dy, dz)
     nw, nx, ny, nz = _qmul(w1, -x1, -y1, -z1, w2, x2, y2, z2)
     nominal = (scale[ia, b] + scale[ib, b]) * 0.5
     turn = (abs(pz) + abs(py)) / px
     extend = px / nominal
     was_small = small[e, b]
-    is_small = was_small
-    if not was_small and nw > SMALL_ANGLE_W and turn < SA_BOND_BEND_RAD and extend < SA_BOND_EXT_PERC:
-        is_small = True
-    elif was_small and (not nw > SMALLISH_ANGLE_W or turn > HYSTERESIS * SA_BOND_BEND_RAD
-                        or extend > HYSTERESIS * SA_BOND_EXT_PERC):
-        is_small = False
-    if update_mode:
-        small[e, b] = is_small
-    changed = is_small != was_small
+    to_small = (nw > SMALL_ANGLE_W) & (turn < SA_BOND_BEND_RAD) & (extend < SA_BOND_EXT_PERC)
+    to_large = ((not nw > SMALLISH_ANGLE_W) | (turn > HYSTERESIS * SA_BOND_BEND_RAD)
+                | (extend > HYSTERESIS * SA_BOND_EXT_PERC))
+    is_small = (was_small & (not to_large)) | ((not was_small) & to_small)
+    s2x, s2y, s2z = _rotvec(nw, nx, ny, nz)                  # small-angle mode
+    qw, qx, qy, qz = _to_pos_x(px, py, pz)                    # large-angle mode
+    lw, lx, ly, lz = _qmul(qw, qx, qy, qz, w1, -x1, -y1, -z1)
+    length = np.sqrt(dx * dx + dy * dy + dz * dz)
+    l1x, l1y, l1z = _rotvec(qw, qx, qy, qz)
+    tw, tx, ty, tz = _qmul(lw, lx, ly, lz, w2, x2, y2, z2)
+    l2x, l2y, l2z = _rotvec(tw, tx, ty, tz)
     if is_small:
-        a1x = a1y = a1z = 0.0
-        a2x, a2y, a2z = _rotvec(nw, nx, ny, nz)
-        p2x, p2y, p2z = px - nominal, py, pz
-        rw, rx, ry, rz = w1, -x1, -y1, -z1
-    else:
-        qw, qx, qy, qz = _to_pos_x(px, py, pz)
-        rw, rx, ry, rz = _qmul(qw, qx, qy, qz, w1, -x1, -y1, -z1)
-        length = np.sqrt(dx * dx + dy * dy + dz * dz)
-        p2x, p2y, p2z = length - nominal, 0.0, 0.0
-        a1x, a1y, a1z = _rotvec(qw, qx, qy, qz)
-        tw, tx, ty, tz = _qmul(rw, rx, ry, rz, w2, x2, y2, z2)
-        a2x, a2y, a2z = _rotvec(tw, tx, ty, tz)
-    return changed, p2x, p2y, p2z, a1x, a1y, a1z, a2x, a2y, a2z, rw, rx, ry, rz
+        return (True, not was_small, px - nominal, py, pz, 0.0, 0.0, 0.0, s2x, s2y, s2z,
+                w1, -x1, -y1, -z1)
+    return False, was_small, length - nominal, 0.0, 0.0, l1x, l1y, l1z, l2x, l2y, l2z, lw, lx, ly, lz
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(**_JIT)
 def _bond_pass(bond_a, bond_b, bond_axis, lane, pos, quat, scale, small, last, force, m1, m2, dt, bond_z):
     n_bonds = bond_a.shape[0]
     B = pos.shape[2]
+    inv_dt = 1.0 / dt
+    z = 0.5 * bond_z
+    zm = 0.5 * z
     for e in range(n_bonds):
         ia = bond_a[e]
         ib = bond_b[e]
-        axis = bond_axis[e]
+        i0, i1, i2, sy, sz = _bond_frame(bond_axis[e])
         for b in range(B):
-            (changed, p2x, p2y, p2z, a1x, a1y, a1z, a2x, a2y, a2z,
-             rw, rx, ry, rz) = _bond_geometry(axis, e, b, ia, ib, pos, quat, scale, small, True)
+            (is_small, changed, p2x, p2y, p2z, a1x, a1y, a1z, a2x, a2y, a2z,
+             rw, rx, ry, rz) = _bond_geometry(e, b, ia, ib, i0, i1, i2, sy, sz, pos, quat, scale, small)
+            small[e, b] = is_small
             L = lane[3, b]
             a2 = lane[6, b]
             b1 = lane[7, b]
@@ -316,18 +379,26 @@ def _bond_pass(bond_a, bond_b, bond_axis, lane, pos, quat, scale, small, last, f
             m2x = a2 * (a2x - a1x)
             m2y = b2 * p2z + b3 * (a1y + 2.0 * a2y)
             m2z = -b2 * p2y + b3 * (a1z + 2.0 * a2z)
-            if not changed:       # AddDampForces (it also keeps this step's deformation for the next)
-                z = 0.5 * bond_z
-                inv_dt = 1.0 / dt
-                vx = (p2x - last[0, e, b]) * inv_dt
-                vy = (p2y - last[1, e, b]) * inv_dt
-                vz = (p2z - last[2, e, b]) * inv_dt
-                w1x = (a1x - last[3, e, b]) * inv_dt
-                w1y = (a1y - last[4, e, b]) * inv_dt
-                w1z = (a1z - last[5, e, b]) * inv_dt
-                w2x = (a2x - last[6, e, b]) * inv_dt
-                w2y = (a2y - last[7, e, b]) * inv_dt
-                w2z = (a2z - last[8, e, b]) * inv_dt
+            # AddDampForces, unless the mode switched; it keeps this step's deformation for the next
+            o0 = last[0, e, b]
+            o1 = last[1, e, b]
+            o2 = last[2, e, b]
+            o3 = last[3, e, b]
+            o4 = last[4, e, b]
+            o5 = last[5, e, b]
+            o6 = last[6, e, b]
+            o7 = last[7, e, b]
+            o8 = last[8, e, b]
+            if not changed:
+                vx = (p2x - o0) * inv_dt
+                vy = (p2y - o1) * inv_dt
+                vz = (p2z - o2) * inv_dt
+                w1x = (a1x - o3) * inv_dt
+                w1y = (a1y - o4) * inv_dt
+                w1z = (a1z - o5) * inv_dt
+                w2x = (a2x - o6) * inv_dt
+                w2y = (a2y - o7) * inv_dt
+                w2z = (a2z - o8) * inv_dt
                 c_a1m = lane[10, b]
                 c_a2i = lane[11, b]
                 c_b1m = lane[12, b]
@@ -336,66 +407,71 @@ def _bond_pass(bond_a, bond_b, bond_axis, lane, pos, quat, scale, small, last, f
                 fx += z * (c_a1m * vx)
                 fy += z * (c_b1m * vy - c_b2fm * (w1z + w2z))
                 fz += z * (c_b1m * vz + c_b2fm * (w1y + w2y))
-                zm = 0.5 * z
                 m1x += zm * (-c_a2i * (w2x - w1x))
                 m1y += zm * (c_b2fm * vz + c_b3i * (2.0 * w1y + w2y))
                 m1z += zm * (-c_b2fm * vy + c_b3i * (2.0 * w1z + w2z))
                 m2x += zm * (c_a2i * (w2x - w1x))
                 m2y += zm * (c_b2fm * vz + c_b3i * (w1y + 2.0 * w2y))
                 m2z += zm * (-c_b2fm * vy + c_b3i * (w1z + 2.0 * w2z))
-                last[0, e, b] = p2x
-                last[1, e, b] = p2y
-                last[2, e, b] = p2z
-                last[3, e, b] = a1x
-                last[4, e, b] = a1y
-                last[5, e, b] = a1z
-                last[6, e, b] = a2x
-                last[7, e, b] = a2y
-                last[8, e, b] = a2z
+            last[0, e, b] = o0 if changed else p2x
+            last[1, e, b] = o1 if changed else p2y
+            last[2, e, b] = o2 if changed else p2z
+            last[3, e, b] = o3 if changed else a1x
+            last[4, e, b] = o4 if changed else a1y
+            last[5, e, b] = o5 if changed else a1z
+            last[6, e, b] = o6 if changed else a2x
+            last[7, e, b] = o7 if changed else a2y
+            last[8, e, b] = o8 if changed else a2z
             # back to world: TotalRot^-1, then the bond's original orientation
             fx, fy, fz = _rot_inv(rw, rx, ry, rz, fx, fy, fz)
             m1x, m1y, m1z = _rot_inv(rw, rx, ry, rz, m1x, m1y, m1z)
             m2x, m2y, m2z = _rot_inv(rw, rx, ry, rz, m2x, m2y, m2z)
-            fx, fy, fz = _from_x(axis, fx, fy, fz)
-            m1x, m1y, m1z = _from_x(axis, m1x, m1y, m1z)
-            m2x, m2y, m2z = _from_x(axis, m2x, m2y, m2z)
-            force[0, e, b] = fx
-            force[1, e, b] = fy
-            force[2, e, b] = fz
-            m1[0, e, b] = m1x
-            m1[1, e, b] = m1y
-            m1[2, e, b] = m1z
-            m2[0, e, b] = m2x
-            m2[1, e, b] = m2y
-            m2[2, e, b] = m2z
+            force[i0, e, b] = fx
+            force[i1, e, b] = sy * fy
+            force[i2, e, b] = sz * fz
+            m1[i0, e, b] = m1x
+            m1[i1, e, b] = sy * m1y
+            m1[i2, e, b] = sz * m1z
+            m2[i0, e, b] = m2x
+            m2[i1, e, b] = sy * m2y
+            m2[i2, e, b] = sz * m2z
 
 
 # ---------------------------------------------------------------------------
 # self-collision (CVX_Sim::UpdateCollisions, CalcL1Bonds; CVXS_BondCollision::CalcContactForce)
 # ---------------------------------------------------------------------------
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _collision_pass(col_a, col_b, col_active, col_travel, lane, pos, linmom, scale, col_force, dt, horizon):
+@njit(**_JIT)
+def _collision_pass(col_a, col_b, col_list, col_count, col_travel, lane, pos, linmom, scale, col_force, dt,
+                    horizon, vmax2):
+    """Self-collision forces; ``vmax2`` (B,) is scratch.  Each lane keeps its own list of the
+    candidate pairs in reach (``col_list[:col_count[b], b]``, in the order of ``col_a``)."""
     N = pos.shape[1]
     B = pos.shape[2]
-    n_pairs = col_a.shape[0]
+    # the list is refreshed when the fastest voxel has travelled (horizon - 1) / 2 lattice steps
     for b in range(B):
-        inv_m = lane[1, b]
-        L = lane[3, b]
-        # the list is refreshed when the fastest voxel has travelled (horizon - 1) / 2 lattice steps
-        vmax2 = 0.0
-        for i in range(N):
+        vmax2[b] = 0.0
+    for i in range(N):
+        for b in range(B):
+            inv_m = lane[1, b]
             vx = linmom[0, i, b] * inv_m
             vy = linmom[1, i, b] * inv_m
             vz = linmom[2, i, b] * inv_m
             v2 = vx * vx + vy * vy + vz * vz
-            if v2 > vmax2:
-                vmax2 = v2
-        col_travel[b] += abs(np.sqrt(vmax2) * dt / L)
+            vmax2[b] = v2 if v2 > vmax2[b] else vmax2[b]
+    for b in range(B):
+        col_travel[b] += abs(np.sqrt(vmax2[b]) * dt / lane[3, b])
+    for i in range(N):
+        for b in range(B):
+            col_force[0, i, b] = 0.0
+            col_force[1, i, b] = 0.0
+            col_force[2, i, b] = 0.0
+    for b in range(B):
         if col_travel[b] > (horizon - 1.0) / 2.0:
             col_travel[b] = 0.0
-            filt = horizon * 1.5 * L
-            for k in range(n_pairs):
+            filt = horizon * 1.5 * lane[3, b]
+            n = 0
+            for k in range(col_a.shape[0]):
                 ia = col_a[k]
                 ib = col_b[k]
                 dx = pos[0, ia, b] - pos[0, ib, b]
@@ -403,15 +479,13 @@ def _collision_pass(col_a, col_b, col_active, col_travel, lane, pos, linmom, sca
                 dz = pos[2, ia, b] - pos[2, ib, b]
                 d2 = dx * dx + dy * dy + dz * dz
                 act = horizon * (scale[ia, b] + scale[ia, b]) * 0.5     # (sic: voxel a's scale twice)
-                col_active[k, b] = d2 < filt * filt and d2 < act * act
-        for i in range(N):
-            col_force[0, i, b] = 0.0
-            col_force[1, i, b] = 0.0
-            col_force[2, i, b] = 0.0
+                if d2 < filt * filt and d2 < act * act:
+                    col_list[n, b] = k
+                    n += 1
+            col_count[b] = n
         a1 = lane[5, b]
-        for k in range(n_pairs):
-            if not col_active[k, b]:
-                continue
+        for n in range(col_count[b]):
+            k = col_list[n, b]
             ia = col_a[k]
             ib = col_b[k]
             dx = pos[0, ib, b] - pos[0, ia, b]
@@ -433,10 +507,15 @@ def _collision_pass(col_a, col_b, col_active, col_travel, lane, pos, linmom, sca
 # the voxel pass (CVXS_Voxel::EulerStep)
 # ---------------------------------------------------------------------------
 
-@njit(cache=True, nogil=True, error_model="numpy")
+@njit(**_JIT)
 def _voxel_pass(vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom, scale, force, m1, m2, ext_force,
                 col_force, size0, size1, phase0, phase1, t, dt, slow_z, col_z, floor, init_time, min_temp_fact,
-                growth_amp, growth_start, growth_time):
+                growth_amp, growth_start, growth_time, acc):
+    """Every voxel of every lane: forces, floor and friction, symplectic Euler, then its scale.
+
+    ``acc`` (6, B) is scratch for the sums of a voxel's bond forces and moments.  The loops over
+    lanes have no branches (the floor's cases are selects), so that LLVM vectorises them.
+    """
     N = pos.shape[1]
     B = pos.shape[2]
     # prenatal development: nominal at 0, the start size at half the settling time
@@ -447,67 +526,75 @@ def _voxel_pass(vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom, scal
         k_dev = (te - growth_start) / growth_time
     actuate = t >= init_time
     for i in range(N):
-        for b in range(B):
-            m = lane[0, b]
-            inv_m = lane[1, b]
-            inv_i = lane[2, b]
-            L = lane[3, b]
-            if not fixed[i]:
+        if not fixed[i]:
+            # slow damping, then the voxel's bonds (each pushes its a voxel forward, b back)
+            for b in range(B):
+                c_mes = lane[15, b]
+                acc[0, b] = -slow_z * (linmom[0, i, b] * lane[1, b]) * c_mes
+                acc[1, b] = -slow_z * (linmom[1, i, b] * lane[1, b]) * c_mes
+                acc[2, b] = -slow_z * (linmom[2, i, b] * lane[1, b]) * c_mes
+                acc[3, b] = 0.0
+                acc[4, b] = 0.0
+                acc[5, b] = 0.0
+            for j in range(6):
+                e = vox_bond[i, j]
+                if e < 0:
+                    continue
+                if vox_role[i, j] == 1:
+                    for b in range(B):
+                        acc[0, b] -= force[0, e, b]
+                        acc[1, b] -= force[1, e, b]
+                        acc[2, b] -= force[2, e, b]
+                        acc[3, b] -= m2[0, e, b]
+                        acc[4, b] -= m2[1, e, b]
+                        acc[5, b] -= m2[2, e, b]
+                else:
+                    for b in range(B):
+                        acc[0, b] += force[0, e, b]
+                        acc[1, b] += force[1, e, b]
+                        acc[2, b] += force[2, e, b]
+                        acc[3, b] -= m1[0, e, b]
+                        acc[4, b] -= m1[1, e, b]
+                        acc[5, b] -= m1[2, e, b]
+            for b in range(B):
+                m = lane[0, b]
+                inv_m = lane[1, b]
+                inv_i = lane[2, b]
+                c_mes = lane[15, b]
                 vx = linmom[0, i, b] * inv_m
                 vy = linmom[1, i, b] * inv_m
                 vz = linmom[2, i, b] * inv_m
-                c_mes = lane[15, b]
-                fx = -slow_z * vx * c_mes
-                fy = -slow_z * vy * c_mes
-                fz = -slow_z * vz * c_mes
-                for j in range(6):
-                    e = vox_bond[i, j]
-                    if e < 0:
-                        continue
-                    if vox_role[i, j] == 1:
-                        fx -= force[0, e, b]
-                        fy -= force[1, e, b]
-                        fz -= force[2, e, b]
-                    else:
-                        fx += force[0, e, b]
-                        fy += force[1, e, b]
-                        fz += force[2, e, b]
-                fx += col_force[0, i, b]
-                fy += col_force[1, i, b]
-                fz += col_force[2, i, b]
+                fx = acc[0, b] + col_force[0, i, b]
+                fy = acc[1, b] + col_force[1, i, b]
+                fz = acc[2, b] + col_force[2, i, b]
                 fz += m * lane[18, b]
                 fx += ext_force[0, i, b]
                 fy += ext_force[1, i, b]
                 fz += ext_force[2, i, b]
-                static = False
-                if floor:                                  # CalcFloorEffect
-                    pen = 0.5 * scale[i, b] - pos[2, i, b]
-                    if pen > 0.0:
-                        normal = lane[17, b] * pen
-                        ffz = normal - col_z * c_mes * vz
-                        ffx = 0.0
-                        ffy = 0.0
-                        surface_vel = np.sqrt(vx * vx + vy * vy)
-                        surface_force = np.sqrt(fx * fx + fy * fy)
-                        d_fric = lane[23, b] * normal
-                        if vx == 0.0 and vy == 0.0:
-                            if surface_force < lane[22, b] * normal:
-                                static = True
-                        elif d_fric * dt < m * surface_vel:
-                            ffx = -vx / surface_vel * d_fric
-                            ffy = -vy / surface_vel * d_fric
-                        else:                              # would stop within the step: stop
-                            static = True
-                            linmom[0, i, b] = 0.0
-                            linmom[1, i, b] = 0.0
-                        fx += ffx
-                        fy += ffy
-                        fz += ffz
-                if static:
-                    fx = 0.0
-                    fy = 0.0
-                lx = linmom[0, i, b] + fx * dt
-                ly = linmom[1, i, b] + fy * dt
+                # CalcFloorEffect: a penetrating voxel is pushed up, damped, and sticks (its lateral
+                # force cancelled) at rest below mu_s N, or where dynamic friction would stop it
+                # within the step (then its lateral momentum is zeroed); otherwise it slides
+                pen = 0.5 * scale[i, b] - pos[2, i, b]
+                touching = floor & (pen > 0.0)
+                normal = lane[17, b] * pen
+                ffz = normal - col_z * c_mes * vz
+                surface_vel = np.sqrt(vx * vx + vy * vy)
+                surface_force = np.sqrt(fx * fx + fy * fy)
+                d_fric = lane[23, b] * normal
+                at_rest = (vx == 0.0) & (vy == 0.0)
+                slides = d_fric * dt < m * surface_vel
+                sliding = touching & (not at_rest) & slides
+                stopped = touching & (not at_rest) & (not slides)
+                static = (touching & at_rest & (surface_force < lane[22, b] * normal)) | stopped
+                ffx = -vx / surface_vel * d_fric if sliding else 0.0
+                ffy = -vy / surface_vel * d_fric if sliding else 0.0
+                fx = fx + ffx if touching else fx
+                fy = fy + ffy if touching else fy
+                fz = fz + ffz if touching else fz
+                fx = 0.0 if static else fx
+                fy = 0.0 if static else fy
+                lx = (0.0 if stopped else linmom[0, i, b]) + fx * dt
+                ly = (0.0 if stopped else linmom[1, i, b]) + fy * dt
                 lz = linmom[2, i, b] + fz * dt
                 linmom[0, i, b] = lx
                 linmom[1, i, b] = ly
@@ -515,26 +602,10 @@ def _voxel_pass(vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom, scal
                 pos[0, i, b] += lx * (dt * inv_m)
                 pos[1, i, b] += ly * (dt * inv_m)
                 pos[2, i, b] += lz * (dt * inv_m)
-                # moments: each bond's on this voxel, with Voxelyze's sign
-                mx = 0.0
-                my = 0.0
-                mz = 0.0
-                for j in range(6):
-                    e = vox_bond[i, j]
-                    if e < 0:
-                        continue
-                    if vox_role[i, j] == 1:
-                        mx -= m2[0, e, b]
-                        my -= m2[1, e, b]
-                        mz -= m2[2, e, b]
-                    else:
-                        mx -= m1[0, e, b]
-                        my -= m1[1, e, b]
-                        mz -= m1[2, e, b]
                 fact = 1.0 - 10.0 * slow_z * inv_i * lane[16, b] * dt
-                ax = (angmom[0, i, b] + mx * dt) * fact
-                ay = (angmom[1, i, b] + my * dt) * fact
-                az = (angmom[2, i, b] + mz * dt) * fact
+                ax = (angmom[0, i, b] + acc[3, b] * dt) * fact
+                ay = (angmom[1, i, b] + acc[4, b] * dt) * fact
+                az = (angmom[2, i, b] + acc[5, b] * dt) * fact
                 angmom[0, i, b] = ax
                 angmom[1, i, b] = ay
                 angmom[2, i, b] = az
@@ -551,24 +622,22 @@ def _voxel_pass(vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom, scal
                 qy += 0.5 * sy * dt
                 qz += 0.5 * sz * dt
                 n = np.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-                if n != 0.0:
-                    li = 1.0 / n
-                    qw *= li
-                    qx *= li
-                    qy *= li
-                    qz *= li
-                if qw >= 1.0:
-                    qw = 1.0
-                    qx = 0.0
-                    qy = 0.0
-                    qz = 0.0
-                quat[0, i, b] = qw
-                quat[1, i, b] = qx
-                quat[2, i, b] = qy
-                quat[3, i, b] = qz
-            # the voxel's scale: prenatal growth, in-life development, actuation, limits.  Voxelyze
-            # keeps a voxel's start and end sizes (in m), phases and current size in float32
-            # members (VXS_Voxel.h): rounded alike here, or chaotic gaits drift from its runs.
+                li = 1.0 / n
+                unit = n != 0.0
+                qw = qw * li if unit else qw
+                qx = qx * li if unit else qx
+                qy = qy * li if unit else qy
+                qz = qz * li if unit else qz
+                snap = qw >= 1.0
+                quat[0, i, b] = 1.0 if snap else qw
+                quat[1, i, b] = 0.0 if snap else qx
+                quat[2, i, b] = 0.0 if snap else qy
+                quat[3, i, b] = 0.0 if snap else qz
+        # the voxel's scale: prenatal growth, in-life development, actuation, limits.  Voxelyze
+        # keeps a voxel's start and end sizes (in m), phases and current size in float32
+        # members (VXS_Voxel.h): rounded alike here, or chaotic gaits drift from its runs.
+        for b in range(B):
+            L = lane[3, b]
             s0 = np.float32(size0[i, b] * L)
             s1 = np.float32(size1[i, b] * L)
             pre = c_pre * (s0 / L - 1.0)
@@ -578,31 +647,33 @@ def _voxel_pass(vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom, scal
             if actuate:
                 ph0 = np.float32(phase0[i, b])
                 ph = ph0 + k_dev * np.float32(np.float32(phase1[i, b]) - ph0)
-                ctrl = (lane[19, b] * np.sin(TWO_PI_F * (t / lane[21, b] + ph))) * lane[20, b]
+                ctrl = (lane[19, b] * _sin(TWO_PI_F * (t / lane[21, b] + ph))) * lane[20, b]
                 current = np.float32(grown * L)
                 sig = ((current / L - 1.0) / growth_amp + 1.0) * 0.5      # "adjust actuation relative to size"
                 ctrl = ctrl * (0.5 if sig > 0.5 else sig) * 2.0
             new = ctrl * L + grown * L
             last_s = scale[i, b]
-            if new < last_s and new < min_temp_fact * L:
-                new = last_s
-            if new > last_s and new > (1.0 + growth_amp) * L:
-                new = last_s
-            scale[i, b] = new
+            shrink_limit = (new < last_s) & (new < min_temp_fact * L)
+            new = last_s if shrink_limit else new
+            grow_limit = (new > last_s) & (new > (1.0 + growth_amp) * L)
+            scale[i, b] = last_s if grow_limit else new
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _run(n_steps, t, dt, bond_a, bond_b, bond_axis, vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom,
-         scale, small, last, force, m1, m2, ext_force, col_a, col_b, col_active, col_travel, col_force, collisions,
+         scale, small, last, force, m1, m2, ext_force, col_a, col_b, col_list, col_count, col_travel, col_force, collisions,
          horizon, size0, size1, phase0, phase1, bond_z, slow_z, col_z, floor,
          init_time, min_temp_fact, growth_amp, growth_start, growth_time):
+    acc = np.empty((6, pos.shape[2]))
+    vmax2 = np.empty(pos.shape[2])
     for _ in range(n_steps):
         if collisions:
-            _collision_pass(col_a, col_b, col_active, col_travel, lane, pos, linmom, scale, col_force, dt, horizon)
+            _collision_pass(col_a, col_b, col_list, col_count, col_travel, lane, pos, linmom, scale, col_force, dt,
+                            horizon, vmax2)
         _bond_pass(bond_a, bond_b, bond_axis, lane, pos, quat, scale, small, last, force, m1, m2, dt, bond_z)
         _voxel_pass(vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom, scale, force, m1, m2, ext_force,
                     col_force, size0, size1, phase0, phase1, t, dt, slow_z, col_z, floor, init_time, min_temp_fact,
-                    growth_amp, growth_start, growth_time)
+                    growth_amp, growth_start, growth_time, acc)
         t += dt
     return t
 
@@ -614,9 +685,10 @@ def _strain_energy(bond_a, bond_b, bond_axis, lane, pos, quat, scale, small, out
     for b in range(B):
         out[b] = 0.0
     for e in range(bond_a.shape[0]):
+        i0, i1, i2, sy, sz = _bond_frame(bond_axis[e])
         for b in range(B):
-            (_, p2x, p2y, p2z, a1x, a1y, a1z, a2x, a2y, a2z,
-             _, _, _, _) = _bond_geometry(bond_axis[e], e, b, bond_a[e], bond_b[e], pos, quat, scale, small, False)
+            (_, _, p2x, p2y, p2z, a1x, a1y, a1z, a2x, a2y, a2z,
+             _, _, _, _) = _bond_geometry(e, b, bond_a[e], bond_b[e], i0, i1, i2, sy, sz, pos, quat, scale, small)
             L = lane[3, b]
             a1 = lane[5, b]
             a2 = lane[6, b]
@@ -685,6 +757,15 @@ def collision_pairs(vox_bond, bond_a, bond_b, hops=3):
     return np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
 
 
+def voxel_mean(values) -> np.ndarray:
+    """Mean over the voxel axis of (..., N, B) values, summed voxel by voxel: numpy's own mean
+    sums a strided axis in an order that depends on B, and a lane's result must not."""
+    total = np.zeros(values.shape[:-2] + values.shape[-1:])
+    for i in range(values.shape[-2]):
+        total += values[..., i, :]
+    return total / values.shape[-2]
+
+
 class VoxelyzeWorld:
     """B lanes of one lattice shape, each with its own :class:`VoxelyzeParams` and genes.
 
@@ -736,7 +817,8 @@ class VoxelyzeWorld:
         self.ext_force = np.zeros((3, N, B))
         self.col_a, self.col_b = collision_pairs(self.vox_bond, self.bond_a, self.bond_b,
                                                  int(p0.collision_horizon * 1.5))
-        self.col_active = np.zeros((len(self.col_a), B), dtype=np.bool_)
+        self.col_list = np.zeros((len(self.col_a), B), dtype=np.int64)
+        self.col_count = np.zeros(B, dtype=np.int64)
         self.col_travel = np.full(B, np.inf)
         self.col_force = np.zeros((3, N, B))
 
@@ -760,7 +842,8 @@ class VoxelyzeWorld:
         self.t = _run(int(n_steps), self.t, self.dt, self.bond_a, self.bond_b, self.bond_axis, self.vox_bond,
                       self.vox_role, self.fixed, self.lane, self.pos, self.quat, self.linmom, self.angmom,
                       self.scale, self.small, self.last, self.force, self.m1, self.m2, self.ext_force,
-                      self.col_a, self.col_b, self.col_active, self.col_travel, self.col_force,
+                      self.col_a, self.col_b, self.col_list, self.col_count, self.col_travel,
+                      self.col_force,
                       p.self_collisions and len(self.col_a) > 0, p.collision_horizon, self.size0, self.size1,
                       self.phase0, self.phase1, p.bond_damping, p.slow_damping,
                       p.col_damping, p.floor, p.init_time, p.min_temp_fact, p.growth_amplitude,
@@ -777,7 +860,7 @@ class VoxelyzeWorld:
 
     def centre(self) -> np.ndarray:
         """(3, B) centre of mass (``CVX_Sim::GetCM``; every voxel has the same mass)."""
-        return self.pos.mean(axis=1)
+        return voxel_mean(self.pos)
 
     def velocity(self) -> np.ndarray:
         return self.linmom * self.lane[_L["inv_mass"]]
@@ -854,19 +937,31 @@ def run_evo_gaits(sizes, phases, final_sizes=None, final_phases=None, params=Non
         params = [params] * B
     if evo_devo:
         params = [replace(p, growth_start=SETTLE_TIME, growth_time=EPISODE_TIME - SETTLE_TIME) for p in params]
+    # pad the batch to whole registers with copies of the first lane (lanes are independent),
+    # so that no lane runs through the loops' scalar remainder
+    width = REGISTER_BYTES // 8
+    n_pad = -B % width if B >= width else 0
+    params = list(params) + [params[0]] * n_pad
+
+    def padded(x):
+        if x is None:
+            return None
+        x = np.broadcast_to(np.asarray(x, dtype=np.float64), sizes.shape)
+        return np.concatenate([x, np.repeat(x[:, :1], n_pad, axis=1)], axis=1)
+
     cells = kriegman_cells()
-    w = VoxelyzeWorld(cells, params, sizes=sizes, phases=phases, final_sizes=final_sizes,
-                      final_phases=final_phases, dt=dt)
+    w = VoxelyzeWorld(cells, params, sizes=padded(sizes), phases=padded(phases), final_sizes=padded(final_sizes),
+                      final_phases=padded(final_phases), dt=dt)
     front, back = cells[:, 1] == cells[:, 1].max(), cells[:, 1] == 0
 
     def angle():
-        d = w.pos[:, front].mean(axis=1) - w.pos[:, back].mean(axis=1)
+        d = voxel_mean(w.pos[:, front]) - voxel_mean(w.pos[:, back])
         return np.arctan2(d[2], d[1])
 
     w.run_until(SETTLE_TIME)
     y0 = w.centre()[1].copy()
     a_prev = angle()
-    turns = np.zeros(B)
+    turns = np.zeros(w.n_lanes)
     t = SETTLE_TIME
     while t < EPISODE_TIME:
         t = min(EPISODE_TIME, t + turn_every)
@@ -875,8 +970,10 @@ def run_evo_gaits(sizes, phases, final_sizes=None, final_phases=None, params=Non
         turns += np.angle(np.exp(1j * (a - a_prev)))
         a_prev = a
     lattice = w.params[0].lattice_dim
-    distance = (w.centre()[1] - y0) / lattice / BODY_LENGTH_VOXELS
-    finite = np.isfinite(w.pos).all(axis=(0, 1)) & (np.abs(w.pos) < 1e6).all(axis=(0, 1))
+    distance = (w.centre()[1, :B] - y0[:B]) / lattice / BODY_LENGTH_VOXELS
+    turns = turns[:B]
+    pos = w.pos[:, :, :B]
+    finite = np.isfinite(pos).all(axis=(0, 1)) & (np.abs(pos) < 1e6).all(axis=(0, 1))
     distance = np.where(finite, distance, 0.0)
     revolutions = np.where(finite, turns / (2 * np.pi), 0.0)
     return {"fitness": distance, "distance": distance, "revolutions": revolutions,
