@@ -24,6 +24,7 @@ Compact strings (command line, configs) parse with :func:`parse_schedule`:
 ``linear-size:0.5`` ... ``linear-gravity:0.125`` (:class:`Linear`), each
 optionally with ``@LENGTH`` (default 2000), joined with ``+`` to compose:
 ``size:0.5@2000+mass:0.125@1000``.  Size follows the same path either way.
+``fixed-mass:0.1`` (:class:`Fixed`) holds a characteristic in every generation.
 
 The paper's evo-devo (its Figure 8) develops within each episode instead:
 ``EvoDevo(0.5)``, ``evo-devo:0.5``, is adult at every generation
@@ -53,6 +54,7 @@ CHARACTERISTICS = ("size", "stiffness", "mass", "gravity")
 #: fashion as mass").
 EXPONENTS = {"size": 1, "stiffness": 2, "mass": 3, "gravity": 3}
 LINEAR_PREFIX = "linear-"
+FIXED_PREFIX = "fixed-"
 DEFAULT_LENGTH = 2000
 EVO_DEVO = "evo-devo"
 EVO_DEVO_REEVALUATION = 50      # the paper's evo-devo: its last 50 generations again on the adult robot
@@ -225,6 +227,34 @@ class Linear(_Alone):
 
 
 @dataclass(frozen=True, eq=False)
+class Fixed(Schedule):
+    """One characteristic held at ``value`` in every generation, the others adult: a body that
+    never develops (the paper's 3D light robots, "evo" at 10 % of the adult mass).  String form
+    ``fixed-mass:0.1``.
+
+    :param characteristic: "size", "stiffness", "mass" or "gravity".
+    """
+
+    characteristic: str
+    value: float
+
+    def __post_init__(self):
+        _check_characteristic(self.characteristic)
+        _check_start(self.characteristic, self.value)
+
+    def coefficients(self, generation):
+        return {self.characteristic: float(self.value)}
+
+    @property
+    def spec(self):
+        return f"{FIXED_PREFIX}{self.characteristic}:{_fmt(self.value)}"
+
+    @property
+    def length(self):
+        return 0
+
+
+@dataclass(frozen=True, eq=False)
 class MuscleModel(Schedule):
     """The developmental muscle model: size s, stiffness s**2, mass s**3, s linear in generations."""
 
@@ -356,8 +386,8 @@ def parse_generational(text, user: str = "this") -> Schedule:
 def _parse_term(term: str, text: str) -> Schedule:
     known = ("adult, muscle:S, size:S, stiffness:S, mass:S, gravity:S (the paper's paths: stiffness s^2, "
              "mass and gravity s^3, s linear), or linear-size:S, linear-stiffness:S, linear-mass:S, "
-             "linear-gravity:S (the coefficient itself linear); each optionally @LENGTH; or evo-devo:S "
-             "(growth within each episode)")
+             "linear-gravity:S (the coefficient itself linear); each optionally @LENGTH; fixed-mass:S ... "
+             "(held at S in every generation); or evo-devo:S (growth within each episode)")
     m = _TERM.match(term.lower())
     if not term or m is None:
         raise ValueError(f"cannot parse schedule term {term!r} in {text!r}; expected one of {known}")
@@ -373,6 +403,16 @@ def _parse_term(term: str, text: str) -> Schedule:
             return EvoDevo(float(start))
         except ValueError:
             raise ValueError(f"evo-devo takes a start size > 0, e.g. evo-devo:0.5, got {text!r}") from None
+    if name.startswith(FIXED_PREFIX):
+        characteristic = name[len(FIXED_PREFIX):]
+        if characteristic not in CHARACTERISTICS or start is None or length is not None:
+            raise ValueError(f"a fixed term is fixed-CHARACTERISTIC:VALUE with no length, e.g. fixed-mass:0.1 "
+                             f"(characteristics {CHARACTERISTICS}), got {term!r} in {text!r}")
+        try:
+            value = float(start)
+        except ValueError:
+            raise ValueError(f"value {start!r} in {text!r} is not a number") from None
+        return Fixed(characteristic, value)
     linear = name.startswith(LINEAR_PREFIX)
     characteristic = name[len(LINEAR_PREFIX):] if linear else name
     if (linear or characteristic != "muscle") and characteristic not in CHARACTERISTICS:

@@ -101,10 +101,19 @@ def test_composition():
 
 
 @pytest.mark.parametrize("text", ["muscle:0.5@2000", "adult", "gravity:0.125@500", "stiffness:4@0",
-                                  "linear-mass:0.25@2000", "LINEAR-Stiffness:4@10+mass:0.125@5"])
+                                  "linear-mass:0.25@2000", "LINEAR-Stiffness:4@10+mass:0.125@5",
+                                  "fixed-mass:0.1", "fixed-mass:0.25+stiffness:4@10"])
 def test_spec_round_trip(text):
     assert parse_schedule(text).spec == parse_schedule(parse_schedule(text).spec).spec
     assert parse_schedule(parse_schedule(text).spec) == parse_schedule(text)
+
+
+def test_fixed_holds_a_characteristic_in_every_generation():
+    s = parse_schedule("fixed-mass:0.1")
+    assert s(1) == s(10_000) == Morphology(mass=0.1)
+    assert s.length == 0 and s.spec == "fixed-mass:0.1"
+    both = parse_schedule("fixed-mass:0.25+linear-stiffness:0.5@11")
+    assert both(1) == Morphology(mass=0.25, stiffness=0.5) and both(11) == Morphology(mass=0.25)
 
 
 def test_linear_and_paper_spellings_are_kept_apart():
@@ -122,6 +131,8 @@ def test_linear_and_paper_spellings_are_kept_apart():
     ("linear-muscle:0.5", "linear-mass:S"), ("linear-masss:0.5", "unknown characteristic 'masss'"),
     ("linear-mass", "needs a start value"), ("linear-:0.5", "unknown characteristic ''"),
     ("linear-mass:-1", "> 0"), ("linear-size:0.5@1.5", "not an integer"),
+    ("fixed-mass", "fixed-CHARACTERISTIC:VALUE"), ("fixed-mass:0.1@50", "no length"),
+    ("fixed-muscle:0.5", "fixed-CHARACTERISTIC"), ("fixed-mass:0", "> 0"), ("fixed-mass:x", "not a number"),
 ])
 def test_malformed_schedules(text, message):
     with pytest.raises(ValueError, match=message):
