@@ -38,6 +38,7 @@ from agents.plugins import load_attribute, resolve_env_id
 from devoevo_gym.development import EPISODE_KWARGS, parse_schedule
 from devoevo_gym.physics import DEFAULT_SOLVER, Solver
 from devoevo_gym.registry import robot_of
+from devoevo_gym.robots.base import FIRST_DYNAMICS
 from devoevo_gym.wrappers import MorphologyScheduleVector
 
 PROGRESS_EVERY_S = 1.0
@@ -402,6 +403,7 @@ def _config_document(config: RunConfig) -> dict:
     # the solver spelled out: a preset's settings may change between versions (as "converged" did)
     return {"format_version": migrations.FORMAT_VERSION, "run": config.to_dict(),
             "solver_settings": robot_of(config.env_id).resolve_solver(config.solver).settings,
+            "dynamics": robot_of(config.env_id).dynamics(config.env_kwargs),
             "devoevo_gym_version": devoevo_gym.__version__}
 
 
@@ -418,6 +420,13 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
             raise records.RunFolderError(
                 f"{run_dir} was simulated with solver {config.solver!r} = {recorded!r}; {config.solver!r} is "
                 f"now {settings!r}, and a run is never resumed on other physics: start a new folder{older}")
+        dynamics = robot_of(config.env_id).dynamics(config.env_kwargs)
+        recorded_dynamics = stored.get("dynamics", FIRST_DYNAMICS)      # folders before the record: the first
+        if recorded_dynamics != dynamics:
+            raise records.RunFolderError(
+                f"{run_dir} was simulated with version {recorded_dynamics!r} of {config.env_id}'s dynamics "
+                f"(env kwargs {config.env_kwargs}); this version simulates {dynamics!r}, and a run is never "
+                f"resumed on other physics: start a new folder{older}")
         if stored["run"] != json.loads(json.dumps(config.to_dict())):
             diffs = [f"{k}: {stored['run'].get(k)!r} in the folder vs {v!r} now"
                      for k, v in config.to_dict().items() if stored["run"].get(k) != v]

@@ -235,6 +235,26 @@ def test_the_solver_is_part_of_a_runs_config(tmp_path):
     assert a.shape == b.shape and not np.array_equal(a, b)
 
 
+def test_the_dynamics_version_is_part_of_a_runs_folder(tmp_path):
+    """Folders record their robot's dynamics version and resume only on the same one; folders
+    from before the record hold the first, which the starfish and the voxel lattice still
+    simulate, and the Voxelyze port (vectorised since) does not."""
+    from devoevo_gym.robots.base import FIRST_DYNAMICS
+    from devoevo_gym.robots.voxel import VoxelRobot
+
+    run = run_evolution(fast_config(generations=2), tmp_path / "r")
+    stored = json.loads((run / records.CONFIG).read_text())
+    assert stored["dynamics"] == FIRST_DYNAMICS
+    del stored["dynamics"]                                  # a 0.4.0 folder
+    (run / records.CONFIG).write_text(json.dumps(stored))
+    run_evolution(fast_config(generations=2), run)          # accepted
+    (run / records.CONFIG).write_text(json.dumps(dict(stored, dynamics="0")))
+    with pytest.raises(records.RunFolderError, match="version '0' of .*dynamics.*never resumed on other physics"):
+        run_evolution(fast_config(generations=2), run)
+    assert VoxelRobot.dynamics({}) == VoxelRobot.dynamics({"model": "lattice"}) == FIRST_DYNAMICS
+    assert VoxelRobot.dynamics({"model": "voxelyze"}) != FIRST_DYNAMICS
+
+
 def _interrupted(config, run_dir, monkeypatch):
     """``run_dir`` as a kill leaves it just before the checkpoint of generation 4."""
     real = records.write_json_atomic

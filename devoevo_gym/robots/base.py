@@ -100,6 +100,10 @@ class GaitResult(Mapping):
         return tuple(f.name for f in fields(cls))
 
 
+#: What :meth:`Robot.dynamics` reports until a robot's dynamics change.
+FIRST_DYNAMICS = "1"
+
+
 class Robot(ABC):
     """One robot, configured for one env (see the module docstring).
 
@@ -142,6 +146,13 @@ class Robot(ABC):
         """Groups of genes of the gait genotype that belong together (AFPO's mutation
         rates), for ``encoding`` (None: the default); None if the robot has none."""
         return None
+
+    @classmethod
+    def dynamics(cls, env_kwargs=None) -> str:
+        """The version of the dynamics that the robot made with ``env_kwargs`` simulates, beyond
+        its solver's settings; run folders record it and are resumed only on the same (a
+        folder from before the record holds :data:`FIRST_DYNAMICS`)."""
+        return FIRST_DYNAMICS
 
     def __init__(self, solver=None, motor_noise: bool = True):
         self.solver = self.resolve_solver(solver)

@@ -398,6 +398,9 @@ def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> GaitResult:
 #: Voxelyze's voxels and beams as Kriegman ran it (devoevo_gym.physics.voxelyze: gait by gait
 #: within 2e-5 voxels of the real simulator, 5-19x the lattice's cost)
 MODELS = ("lattice", "voxelyze")
+#: each model's dynamics version (Robot.dynamics): the voxelyze port's lane loops vectorise since
+#: version 2, with acos and sin within 1-2 ulp of libm's, so that its runs of version 1 are not resumed
+DYNAMICS = {"lattice": "1", "voxelyze": "2"}
 
 
 def voxelyze_params(morphology):
@@ -469,6 +472,10 @@ class VoxelRobot(Robot):
     @classmethod
     def gene_groups(cls, encoding=None):
         return rate_groups() if encoding is None else rate_groups(encoding)
+
+    @classmethod
+    def dynamics(cls, env_kwargs=None) -> str:
+        return DYNAMICS[(env_kwargs or {}).get("model", "lattice")]
 
     def __init__(self, solver=None, encoding: str = "evo", model: str = "lattice"):
         if model not in MODELS:
