@@ -12,6 +12,7 @@ these; scripts use them directly::
 
 from __future__ import annotations
 
+import inspect
 import json
 import tomllib
 from pathlib import Path
@@ -67,6 +68,10 @@ def optimizer_options(optimizer: str, population=None, env_id: str = DEFAULT_ENV
     groups = robot_of(env_id).gene_groups(encoding)
     if groups is not None and cls.gene_groups_parameter:
         kwargs[cls.gene_groups_parameter] = groups
+    try:
+        inspect.signature(cls).bind_partial(**kwargs)
+    except TypeError as exc:
+        raise ValueError(f"optimizer {optimizer!r} does not take these arguments ({exc})") from None
     return kwargs
 
 
@@ -109,8 +114,9 @@ def condition_tasks(out, schedule, generations, seeds, population=None, optimize
              out / run_dir_name(s)) for s in seeds]
 
 
-EXPERIMENT_SETTINGS = {"out", "generations", "seeds", "population", "optimizer", "checkpoint_every",
-                       "episode_time", "env", "encoding", "model", "solver", "conditions"}
+EXPERIMENT_SETTINGS = {"out", "generations", "seeds", "population", "optimizer", "optimizer_kwargs",
+                       "checkpoint_every", "episode_time", "env", "encoding", "model", "solver", "conditions"}
+CONDITION_SETTINGS = {"schedule", "solver", "optimizer_kwargs"}
 
 
 def load_experiment(path) -> dict:
@@ -135,22 +141,34 @@ def load_experiment(path) -> dict:
     return spec
 
 
+def _table(value, what: str) -> dict:
+    if not isinstance(value, dict):
+        raise ValueError(f"{what} is a table of the optimiser's arguments, e.g. {{reevaluate = false}}; "
+                         f"got {value!r}")
+    return value
+
+
 def experiment_tasks(spec: dict, out=None):
     """The tasks of an experiment file's every condition: ``(tasks, condition folders, out)``."""
     out = Path(out or spec["out"])
     seeds = parse_seeds(spec["seeds"])
     tasks, dirs = [], []
     for name, condition in spec["conditions"].items():
-        # a condition is a schedule string, or a table {schedule = "...", solver = "paper"}
+        # a condition is a schedule string, or a table {schedule = "...", solver = "paper",
+        # optimizer_kwargs = {reevaluate = true}} (its optimizer_kwargs update the file's)
         schedule, solver = condition, spec.get("solver")
+        optimizer_kwargs = dict(_table(spec.get("optimizer_kwargs", {}), "optimizer_kwargs"))
         if isinstance(condition, dict):
-            unknown = set(condition) - {"schedule", "solver"}
+            unknown = set(condition) - CONDITION_SETTINGS
             if "schedule" not in condition or unknown:
-                raise ValueError(f"condition {name!r}: a table takes 'schedule' and optionally 'solver', "
-                                 f"got {sorted(condition)}")
+                raise ValueError(f"condition {name!r}: a table takes 'schedule' and optionally 'solver' and "
+                                 f"'optimizer_kwargs', got {sorted(condition)}")
             schedule, solver = condition["schedule"], condition.get("solver", solver)
+            optimizer_kwargs.update(_table(condition.get("optimizer_kwargs", {}), f"condition {name!r}'s "
+                                                                                  f"optimizer_kwargs"))
         tasks += condition_tasks(out / name, schedule, int(spec["generations"]), seeds, spec.get("population"),
                                  spec.get("optimizer", "mu-lambda"), int(spec.get("checkpoint_every", 50)), name,
+                                 optimizer_kwargs=optimizer_kwargs or None,
                                  episode_time=spec.get("episode_time"), env_id=spec.get("env", DEFAULT_ENV),
                                  encoding=spec.get("encoding"), solver=solver, model=spec.get("model"))
         dirs.append(out / name)

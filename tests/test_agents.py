@@ -636,6 +636,30 @@ def test_the_headline_file_extends_the_figure_3_runs_to_40_seeds(tmp_path):
         assert dataclasses.replace(config, seed=1) == dataclasses.replace(first[run_dir.parent.name], seed=1)
 
 
+def test_experiment_files_pass_optimizer_arguments(tmp_path):
+    """``optimizer_kwargs`` in a file and in a condition's table (which wins); unknown ones get a
+    clear error.  examples/voxelyze_evo.toml: AFPO without re-evaluating deterministic survivors."""
+    from agents.experiment import experiment_tasks, load_experiment
+
+    spec = {"out": str(tmp_path), "generations": 3, "seeds": "1-2", "optimizer": "afpo", "population": "30",
+            "env": "DevoEvo/VoxelGait-v0", "optimizer_kwargs": {"reevaluate": False},
+            "conditions": {"evo": "adult",
+                           "devo-evo": {"schedule": "linear-mass:0.25@2", "optimizer_kwargs": {"reevaluate": True}}}}
+    tasks, _, _ = experiment_tasks(spec)
+    per_generation = {c.condition: c.make_optimizer(72).evaluations_per_generation for c, _ in tasks}
+    assert per_generation == {"evo": 31, "devo-evo": 61}
+    for bad, message in (({"optimizer_kwargs": 3}, "is a table"), ({"optimizer_kwargs": {"bogus": 1}}, "bogus"),
+                         ({"conditions": {"a": {"schedule": "adult", "seed": 1}}}, "optionally 'solver'")):
+        with pytest.raises(ValueError, match=message):
+            experiment_tasks({**spec, **bad})
+    voxelyze, dirs, _ = experiment_tasks(load_experiment(Path(__file__).parents[1] / "examples" /
+                                                         "voxelyze_evo.toml"), tmp_path)
+    assert [d.name for d in dirs] == ["adult", "mass0.25", "mass0.1"] and len(voxelyze) == 24
+    for config, _ in voxelyze:
+        assert config.make_optimizer(72).evaluations_per_generation == 31
+        assert config.env_kwargs == {"encoding": "evo", "model": "voxelyze"}
+
+
 def test_records_take_their_info_columns_from_the_declared_keys(monkeypatch):
     """The runner records the info keys that agents.records.INFO_COLUMNS names, which every robot
     declares among its gait_info_keys; a plug-in env whose info lacks one is told which."""
