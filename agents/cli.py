@@ -178,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
     evolve.add_argument("--encoding", choices=["evo", "evo-devo"], help="voxel genotype encoding")
     evolve.add_argument("--model", choices=["lattice", "voxelyze"],
                         help="voxel robot dynamics: lattice (default, fast) or voxelyze (Kriegman's Voxelyze, "
-                             "ported; 5-19x the cost)")
+                             "ported; 2x the lattice's cost, more when light)")
     evolve.add_argument("--solver", help="physics solver: converged (default) or paper (the authors' literal "
                                          "5 ms step of 5 sweeps, which creates energy in light and stiff robots)")
     evolve.add_argument("--workers", type=_positive_int, default=1, help="parallel runs")

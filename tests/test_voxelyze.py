@@ -324,3 +324,17 @@ def test_padded_batches_give_each_lane_its_own_result():
         assert together["distance"][k] == alone["distance"][0]
         assert together["revolutions"][k] == alone["revolutions"][0]
     assert together["distance"].shape == (5,)
+
+
+def test_a_light_robot_rolls_as_in_voxelyze():
+    """The behaviour the paper's 3D story rests on: at 10 % of the adult mass a random gait
+    (numpy seed 2, the second drawn) rolls 9.7 turns forward.  The real Voxelyze, fed the VXA
+    evosoro writes at density 1e5, printed finalDistY 78.8605 voxels (19.7 body lengths)."""
+    rng = np.random.default_rng(2)
+    for _ in range(2):
+        s, p = _kriegman_random_gait(rng)
+    sizes = np.maximum(0.25, 1 + 0.75 * s).transpose(2, 1, 0).ravel()[:, None]
+    out = vz.run_evo_gaits(sizes, p.transpose(2, 1, 0).ravel()[:, None], params=vz.VoxelyzeParams(mass_factor=0.1))
+    assert out["steps"] == 133287
+    assert out["distance"][0] * 4 == pytest.approx(78.8605, abs=1e-3)
+    assert out["rolled"][0] and 9 < abs(out["revolutions"][0]) < 10.5

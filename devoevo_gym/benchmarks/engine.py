@@ -151,9 +151,11 @@ def main(argv=None):
               f"{1 / v['s_per_eval']:13.1f} {'':13s} {v['s_per_eval'] / reference:13.2f}x   "
               f"{v['voxel_steps_per_s']:.3g} voxel-steps/s")
     if not args.quick:          # Kriegman's own dynamics, ported (issue 26's target: 15 ms at batch 31)
-        v = voxelyze(31)
-        print(f"{'voxel robot, model=voxelyze, batch 31':44s} {v['s_per_eval'] * 1e3:12.2f} "
-              f"{1 / v['s_per_eval']:13.1f} {'':13s} {v['s_per_eval'] / reference:13.2f}x")
+        for mass in (1.0, 0.25, 0.1):      # Voxelyze's step shrinks as sqrt(mass): light robots cost more
+            v = voxelyze(31, mass=mass)
+            label = "voxel robot, model=voxelyze, batch 31" + ("" if mass == 1 else f", mass {mass:g}")
+            print(f"{label:44s} {v['s_per_eval'] * 1e3:12.2f} {1 / v['s_per_eval']:13.1f} {'':13s} "
+                  f"{v['s_per_eval'] / reference:13.2f}x")
 
     if not args.no_peers:
         from devoevo_gym.benchmarks import peers

@@ -34,9 +34,10 @@ them.
 Checked against a build of Voxelyze from Kriegman's sources: finalDistY agrees
 to 3.3e-6 voxels at worst over 40 random adult evo gaits, to 1.7e-5 over 20 at
 mass 0.1 (rolling gaits included), and to 4.7e-6 over 6 evo-devo gaits
-(``docs/voxelyze.md``).  Cost: about 0.9-1.0 s of CPU per 10.5 s adult
-evaluation (42 149 steps), whatever the batch size, because the per-lane code
-is scalar.
+(``docs/voxelyze.md``).  The loops over lanes have no branches and no libm
+calls (acos and sin are fdlibm's, as selects), so LLVM vectorises them: about
+6 us of CPU per lane and step with AVX2, 0.25 s per 10.5 s adult evaluation
+(42 149 steps), 2.7-3.1x less than the scalar port of version 0.4.
 
 Data layout (``N`` voxels, ``E`` bonds, ``B`` lanes):
 

@@ -396,7 +396,7 @@ def run_voxel_gaits(world: World, genes: dict, on_chunk=None) -> GaitResult:
 #: the voxel robot's dynamics: "lattice", one particle a voxel in the shared soft-constraint
 #: engine (fast, and not Voxelyze: docs/voxelyze.md, section 9), or "voxelyze", the batched port of
 #: Voxelyze's voxels and beams as Kriegman ran it (devoevo_gym.physics.voxelyze: gait by gait
-#: within 2e-5 voxels of the real simulator, 5-19x the lattice's cost)
+#: within 2e-5 voxels of the real simulator, twice the lattice's cost at adult mass)
 MODELS = ("lattice", "voxelyze")
 #: each model's dynamics version (Robot.dynamics): the voxelyze port's lane loops vectorise since
 #: version 2, with acos and sin within 1-2 ulp of libm's, so that its runs of version 1 are not resumed
