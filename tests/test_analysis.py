@@ -18,7 +18,8 @@ def synthetic_run(condition="c", seed=1, generations=60, n=4, fitness=None):
         for i in range(n):
             f = fitness(g, i) if fitness else float(g * 10 + i)
             rows.append(dict(condition=condition, seed=seed, generation=g, index=i, member=(g - 1) * n + i,
-                             parent=-1, fitness=f, rolled=(i == n - 1), genotype=[0.0] * 3))
+                             parent=-1, fitness=f, rolled=(i == n - 1), revolutions=-3.0 if i == n - 1 else 0.5,
+                             genotype=[0.0] * 3))
     return pd.DataFrame(rows)
 
 
@@ -467,6 +468,25 @@ def test_voxel_report(tmp_path, monkeypatch):
     assert "| devo-evo | 6 | 26.50 [" in text
     assert "0.0312" in text or "0.031" in text                 # 6 paired seeds, all higher: exact p = 1/32
     assert "6/6" in text and "0/6" in text                     # devo-evo > 30 body lengths, evo below
+    assert (tmp_path / "champions.png").stat().st_size > 5_000
+    champions = pd.read_csv(tmp_path / "champions.csv")
+    assert len(champions) == 12 and champions.rolls.all()        # the last member rolls, and is the best
+    assert "| evo | 6 | 26.50 [24.00, 29.00] | 6/6 | 6/6 | 1 |" in text
+
+
+def test_voxel_champions_and_first_rolling_generation():
+    """Known answers: a run whose rolling members appear from generation 7 on, and whose
+    champion (generation 9) shuffles; a re-evaluated run's champion is in its last generation."""
+    run = synthetic_run("a", 1, 10, n=3, fitness=lambda g, i: 100.0 if (g, i) == (9, 0) else g + i)
+    run["revolutions"] = np.where((run.generation >= 7) & (run["index"] == 2), -2.5, 0.3)
+    again = synthetic_run("b", 2, 10, n=3, fitness=lambda g, i: 100.0 if (g, i) == (9, 0) else g + i)
+    again["member"] = again["index"]                               # survivors re-evaluated
+    again["revolutions"] = 1.0
+    champions = analysis.voxel.voxel_champions(pd.concat([run, again], ignore_index=True)).set_index("condition")
+    a, b = champions.loc["a"], champions.loc["b"]
+    assert (a.fitness, a.champion_generation, a.revolutions, a.rolls) == (100.0, 9, 0.3, False)
+    assert a.first_rolled == 7 and a.rolling_evaluations == 4 and a.evaluations == 30
+    assert (b.fitness, b.champion_generation) == (12.0, 10) and np.isnan(b.first_rolled) and not b.rolls
 
 
 def test_voxel_figures_count_negative_fitness_as_zero_and_the_csv_keeps_the_sign(tmp_path, monkeypatch):

@@ -368,3 +368,37 @@ def figure_trajectories(best, threshold: float = ROLLING_BODY_LENGTHS, unit: str
     axes[0, 0].set_ylabel(f"best fitness ({unit}); blue < {threshold:g} < red")
     fig.tight_layout()
     return fig
+
+
+HIGH_ROLLING_BODY_LENGTHS = 65.0    # the paper's "high rolling" class
+
+
+def figure_champions(champions, unit: str = "body lengths"):
+    """Every run's champion (a :func:`~agents.analysis.voxel.voxel_champions` table): its distance
+    per condition, filled where it rolls (2 turns or more), beside the paper's classes
+    (shuffling below 30 body lengths, low rolling to 65, high rolling above)."""
+    plt = _plt()
+    conditions = list(dict.fromkeys(champions.condition))
+    fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(conditions), 3.8))
+    top = max(float(champions.fitness.max()), HIGH_ROLLING_BODY_LENGTHS) * 1.08
+    ax.axhspan(ROLLING_BODY_LENGTHS, HIGH_ROLLING_BODY_LENGTHS, color="C3", alpha=0.07, lw=0)
+    ax.axhspan(HIGH_ROLLING_BODY_LENGTHS, top, color="C3", alpha=0.15, lw=0)
+    for y, label in ((ROLLING_BODY_LENGTHS / 2, "paper: shuffling"), ((ROLLING_BODY_LENGTHS + HIGH_ROLLING_BODY_LENGTHS) / 2,
+                                                                     "low rolling"),
+                     ((HIGH_ROLLING_BODY_LENGTHS + top) / 2, "high rolling")):
+        ax.text(len(conditions) - 0.45, y, label, fontsize=8, color="0.35", va="center", ha="right")
+    rng = np.random.default_rng(0)
+    for k, condition in enumerate(conditions):
+        g = champions[champions.condition == condition]
+        x = k + rng.uniform(-0.12, 0.12, len(g))
+        rolls = g.rolls.to_numpy(bool)
+        ax.scatter(x[~rolls], g.fitness[~rolls], facecolors="none", edgecolors="C0", label=None if k else "shuffles")
+        ax.scatter(x[rolls], g.fitness[rolls], color="C3", label=None if k else "rolls (2 turns or more)")
+    ax.set_xticks(range(len(conditions)), conditions)
+    ax.set_xlim(-0.5, len(conditions) - 0.4)
+    ax.set_ylim(min(0.0, float(champions.fitness.min()) * 1.1), top)
+    ax.set_ylabel(f"champion's distance ({unit})")
+    ax.legend(fontsize=8, loc="upper left")
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    return fig

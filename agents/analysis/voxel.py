@@ -12,12 +12,13 @@ from pathlib import Path
 
 import pandas as pd
 
-from agents.analysis.figures import _save, figure_median_fitness, figure_trajectories
+from agents.analysis.figures import _save, figure_champions, figure_median_fitness, figure_trajectories
 from agents.analysis.measures import ROLLING_BODY_LENGTHS, _conditions, clipped_at_zero, population_best
 from agents.analysis.statistics import bootstrap_median_ci, paired_by_seed
 from agents.records import load_records
 
-VOXEL_FIGURES = ("median_fitness", "trajectories")
+VOXEL_FIGURES = ("median_fitness", "trajectories", "champions")
+ROLLING_TURNS = 2.0         # a gait that turns the body over at least twice rolls (the env's ``rolled``)
 
 
 @dataclass
@@ -34,6 +35,8 @@ class VoxelTables:
     :ivar rolling: per condition (index): ``runs`` and ``rolling`` (runs above
         :data:`ROLLING_BODY_LENGTHS` at the end).
     :ivar short: ``(condition, seed) -> last generation`` of the runs that stopped early.
+    :ivar champions: :func:`voxel_champions` (``champions.csv``): every run's champion, its
+        turns, and when the run first evaluated a rolling member.
     """
 
     signed: pd.DataFrame
@@ -46,6 +49,7 @@ class VoxelTables:
     table: pd.DataFrame
     rolling: pd.DataFrame
     short: pd.Series
+    champions: pd.DataFrame
 
 
 def population_best_at(best: pd.DataFrame, generation: int) -> pd.DataFrame:
@@ -85,7 +89,28 @@ def voxel_tables(frame, development_end=None, reference=None) -> VoxelTables:
                             "rolling": at_end.apply(lambda b: int((b > ROLLING_BODY_LENGTHS).sum()))})
     short = best.groupby(["condition", "seed"]).generation.max()
     return VoxelTables(signed, best, conditions, reference, last, development_end, moments, pd.DataFrame(rows),
-                       rolling, short[short < last])
+                       rolling, short[short < last], voxel_champions(frame))
+
+
+def voxel_champions(frame) -> pd.DataFrame:
+    """One row per run: its champion (the fittest evaluation: in a run that re-evaluates its
+    survivors, the fittest of its last generation) with its distance (``fitness``, body lengths)
+    and turns (``revolutions``, negative: forward), whether it rolls (at least
+    :data:`ROLLING_TURNS` turns, whatever its distance), and the run's rolling members:
+    ``first_rolled``, the first generation with one (NaN: never), and their count."""
+    rows = []
+    for (condition, seed), run in frame.groupby(["condition", "seed"], sort=False):
+        last = int(run.generation.max())
+        pool = run[run.generation == last] if run.member.duplicated().any() else run
+        champion = pool.loc[pool.fitness.idxmax()]
+        rolled = run.revolutions.abs() >= ROLLING_TURNS
+        rows.append({"condition": condition, "seed": int(seed), "generation": last,
+                     "champion_generation": int(champion.generation), "fitness": float(champion.fitness),
+                     "revolutions": float(champion.revolutions),
+                     "rolls": bool(abs(champion.revolutions) >= ROLLING_TURNS),
+                     "first_rolled": float(run.generation[rolled].min()) if rolled.any() else float("nan"),
+                     "rolling_evaluations": int(rolled.sum()), "evaluations": len(run)})
+    return pd.DataFrame(rows)
 
 
 def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
@@ -107,6 +132,19 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
             cells.append(f"{row.median:.2f} [{row.low:.2f}, {row.high:.2f}] | {p}")
         runs, rolling = t.rolling.loc[c, "runs"], t.rolling.loc[c, "rolling"]
         lines.append(f"| {c} | {runs} | " + " | ".join(cells) + f" | {rolling}/{runs} |")
+    ch = t.champions
+    lines += ["", f"## Champions and rolling", "",
+              f"Each run's champion (its fittest evaluation): distance in body lengths and turns of the body "
+              f"(rolling: at least {ROLLING_TURNS:g} turns, whatever the distance); runs that evaluated a rolling "
+              f"member at all, and the generation they first did (`champions.csv` has every run).", "",
+              "| condition | runs | champion distance: median [min, max] | champions rolling | runs with a rolling "
+              "member | first rolling member: median generation |", "|---|---|---|---|---|---|"]
+    for c in t.conditions:
+        g = ch[ch.condition == c]
+        first = g.first_rolled.dropna()
+        lines.append(f"| {c} | {len(g)} | {g.fitness.median():.2f} [{g.fitness.min():.2f}, {g.fitness.max():.2f}] | "
+                     f"{int(g.rolls.sum())}/{len(g)} | {len(first)}/{len(g)} | "
+                     + (f"{first.median():g}" if len(first) else "—") + " |")
     if len(t.short):
         lines += ["", f"Runs that stopped before generation {t.last} (their last generation counts): "
                   + ", ".join(f"{c} seed {s} at {g}" for (c, s), g in t.short.items()) + "."]
@@ -117,14 +155,17 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
 def voxel_report(condition_dirs, out, development_end=None, reference=None) -> Path:
     """The voxel experiment's figures (PNG and SVG) and ``report.md``: per condition the
     median best fitness at the end of development and at the end, with 95 % bootstrapped
-    CIs, rolling runs, and paired Wilcoxon tests against ``reference`` (default: the first).
+    CIs, rolling runs, paired Wilcoxon tests against ``reference`` (default: the first), and
+    every run's champion with its turns (``champions.csv``).
     Negative fitness counts as 0 in the figures and the table, as in Kriegman's plots."""
     out = Path(out)
     tables = voxel_tables(load_records(*condition_dirs), development_end, reference)
     figures = {"median_fitness": figure_median_fitness(tables.best, development_end=development_end),
-               "trajectories": figure_trajectories(tables.best)}
+               "trajectories": figure_trajectories(tables.best),
+               "champions": figure_champions(tables.champions)}
     for name, fig in figures.items():
         _save(fig, out, name)
     (out / "report.md").write_text(render_voxel_report(tables, figures))
     tables.signed.to_csv(out / "population_best.csv", index=False)
+    tables.champions.to_csv(out / "champions.csv", index=False)
     return out / "report.md"
