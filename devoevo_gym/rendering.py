@@ -66,7 +66,8 @@ def draw_springs_2d(positions, springs, colours, widths, centre, *, width=640, h
     return np.asarray(img, dtype=np.uint8)
 
 
-def draw_voxels(centres, sizes, scales, *, width=640, height=400, view_width=0.16, follow=None):
+def draw_voxels(centres, sizes, scales, *, width=640, height=400, view_width=0.16, follow=None,
+                orientations=None):
     """Voxels as shaded cubes in a fixed isometric view over a floor grid.
 
     :param centres: (N, 3) voxel centres (m), z up.
@@ -74,6 +75,8 @@ def draw_voxels(centres, sizes, scales, *, width=640, height=400, view_width=0.1
     :param scales: (N,) actuation relative to the voxel's size (0: at rest),
         coloured like muscles: red contracted, blue expanded.
     :param follow: (3,) point the view is centred on (default: the centroid).
+    :param orientations: (N, 3, 3) rotation of each cube (default: axis-aligned); the faces
+        turned towards the viewer are drawn, lit from above and from +x.
     """
     centres = np.asarray(centres, dtype=float)
     follow = centres.mean(axis=0) if follow is None else np.asarray(follow, dtype=float)
@@ -96,18 +99,27 @@ def draw_voxels(centres, sizes, scales, *, width=640, height=400, view_width=0.1
         b = to_px(np.array([[gx - 0.2, gy + d, 0.0], [gx + 0.2, gy + d, 0.0]]))
         draw.line([a[0][0], a[1][0], a[0][1], a[1][1]], fill=GROUND, width=1)
         draw.line([b[0][0], b[1][0], b[0][1], b[1][1]], fill=GROUND, width=1)
-    faces = {  # visible faces (+z, +x, +y) as corner offsets, and their shading
-        "top": ([(-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1)], 1.0),
-        "x": ([(1, -1, -1), (1, 1, -1), (1, 1, 1), (1, -1, 1)], 0.78),
-        "y": ([(-1, 1, -1), (1, 1, -1), (1, 1, 1), (-1, 1, 1)], 0.6),
-    }
     finite = np.isfinite(centres).all(axis=1)
+    if orientations is not None:
+        finite &= np.isfinite(orientations).all(axis=(1, 2))
+    toward_viewer = np.array([1.0, 1.0, 1.0]) / np.sqrt(3.0)       # the view looks along -(1, 1, 1)
     for i in np.argsort(centres.sum(axis=1)):        # far (small x + y + z) first
         if not finite[i]:
             continue
         base = np.array(muscle_colour(scales[i], 0.14))
         half = 0.5 * sizes[i]
-        for corners, shade in faces.values():
+        rotation = np.eye(3) if orientations is None else np.asarray(orientations[i], dtype=float)
+        faces = []
+        for axis in range(3):
+            for sign in (1.0, -1.0):
+                normal = sign * rotation[:, axis]
+                if normal @ toward_viewer <= 0.0:
+                    continue
+                u, v = rotation[:, (axis + 1) % 3], rotation[:, (axis + 2) % 3]
+                corners = [normal + a * u + b * v for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+                shade = min(1.0, 0.6 + 0.4 * max(normal[2], 0.0) + 0.18 * max(normal[0], 0.0))   # top, +x, +y
+                faces.append((normal @ toward_viewer, corners, shade))
+        for _, corners, shade in sorted(faces, key=lambda f: f[0]):      # the most facing last
             px, py = to_px(centres[i] + half * np.array(corners))
             colour = tuple(int(c) for c in base * shade)
             draw.polygon(list(zip(px, py)), fill=colour, outline=(40, 40, 50))

@@ -470,10 +470,14 @@ def test_the_voxelyze_model_through_the_gait_envs_and_the_runner(tmp_path):
         # each lane as the port runs it alone, at its own mass's step (not the batch's smallest)
         direct = vz.run_evo_gaits(sizes[:, [lane]], phases[:, [lane]], params=params)
         assert fitness[lane] == direct["fitness"][0] and info["revolutions"][lane] == direct["revolutions"][0]
-    single = gym.make("DevoEvo/VoxelGait-v0", model="voxelyze")
+    # rendered: a frame every 50 ms of the 10 s after settling, and the same fitness
+    single = gym.make("DevoEvo/VoxelGait-v0", model="voxelyze", render_mode="rgb_array")
     single.reset(seed=0)
+    rest = single.render()
     assert single.step(g[0])[1] == fitness[0]
-    assert single.metadata["render_modes"] == []
+    frames = single.unwrapped.episode_frames
+    assert len(frames) == 201 and frames[0].shape == rest.shape == (400, 640, 3)
+    assert not np.array_equal(frames[0], frames[-1]) and not np.array_equal(rest, frames[0])
     # the morphology's meaning, and what the model refuses
     p = voxel.voxelyze_params(Morphology(mass=0.1, stiffness=2.0, gravity=0.5))
     assert (p.mass_factor, p.young, p.gravity) == (0.1, 1e7, -9.81 * 0.5)
@@ -481,8 +485,6 @@ def test_the_voxelyze_model_through_the_gait_envs_and_the_runner(tmp_path):
         voxel.voxelyze_params(Morphology(size=0.5))
     with pytest.raises(ValueError, match="lattice model only"):
         gym.make("DevoEvo/VoxelGait-v0", model="voxelyze", solver="paper")
-    with pytest.raises(ValueError, match="does not render"):
-        gym.make("DevoEvo/VoxelGait-v0", model="voxelyze", render_mode="rgb_array")
     with pytest.raises(ValueError, match="unknown voxel model"):
         gym.make("DevoEvo/VoxelGait-v0", model="beams", render_mode="rgb_array")
     gym.make("DevoEvo/VoxelGait-v0", model="voxelyze", solver=voxel.CONVERGED_SOLVER.settings)    # spelled out

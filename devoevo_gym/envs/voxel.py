@@ -59,7 +59,7 @@ class VoxelGaitEnv(GaitEnv):
     | morphology | adult   | coefficients; the paper's devo-evo develops ``mass`` |
     | render_mode | None   | "rgb_array" or "human"                    |
     | solver     | "converged" | 8 substeps of 5 sweeps; or "paper" (one 2 ms step of 5 sweeps) |
-    | model      | "lattice" | the dynamics: "lattice" (one particle a voxel, the soft-constraint engine) or "voxelyze" (the port of Voxelyze's voxels and beams, as Kriegman ran it: docs/voxelyze.md; 2x the lattice's cost at adult mass, more for light robots, no rendering yet, no ``solver``) |
+    | model      | "lattice" | the dynamics: "lattice" (one particle a voxel, the soft-constraint engine) or "voxelyze" (the port of Voxelyze's voxels and beams, as Kriegman ran it: docs/voxelyze.md; 2x the lattice's cost at adult mass, more for light robots; no ``solver``) |
 
     ## Vectorized environment
     ``gym.make_vec("DevoEvo/VoxelGait-v0", num_envs=N)``: :class:`VoxelGaitVectorEnv`,
@@ -73,12 +73,7 @@ class VoxelGaitEnv(GaitEnv):
 
     def __init__(self, encoding: str = "evo", morphology=None, render_mode=None, solver=None,
                  model: str = "lattice"):
-        robot = VoxelRobot(solver, encoding, model)
-        if model != "lattice":
-            if render_mode is not None:
-                raise ValueError(f"model={model!r} does not render yet: render with model='lattice'")
-            self.metadata = dict(self.metadata, render_modes=[])
-        super().__init__(robot, morphology, render_mode)
+        super().__init__(VoxelRobot(solver, encoding, model), morphology, render_mode)
 
 
 class VoxelGaitVectorEnv(GaitVectorEnv):

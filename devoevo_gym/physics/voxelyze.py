@@ -880,6 +880,13 @@ class VoxelyzeWorld:
         return {"kinetic": kinetic, "potential": potential, "floor": floor, "bonds": bonds,
                 "total": kinetic + potential + floor + bonds}
 
+    def rotations(self, lane: int = 0) -> np.ndarray:
+        """(N, 3, 3) rotation matrices of one lane's voxels (from their quaternions)."""
+        w, x, y, z = self.quat[:, :, lane]
+        return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                         np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                         np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
+
     def heading_angle(self, a: int, b: int, plane=(1, 2)) -> np.ndarray:
         """(B,) angle of voxel b - voxel a in the plane of two world axes (for counting turns)."""
         d = self.pos[:, b] - self.pos[:, a]
@@ -917,13 +924,15 @@ def from_lattice_order(values, shape=KRIEGMAN_SHAPE) -> np.ndarray:
 
 
 def run_evo_gaits(sizes, phases, final_sizes=None, final_phases=None, params=None, dt=None,
-                  turn_every=0.01) -> dict:
+                  turn_every=0.01, on_frame=None, frame_every=0.05) -> dict:
     """Kriegman's evaluation of B gaits: Voxelyze from rest, prenatal growth to 0.25 s, settle
     to 0.5 s, actuation (and evo-devo growth, if ``final_*`` are given) to 10.5 s.
 
     :param sizes, phases: (N, B) size factors (max(0.25, 1 + 0.75 v)) and phases (cycles) in
         Voxelyze's voxel order on :func:`kriegman_cells` (see :func:`from_lattice_order`).
     :param params: one :class:`VoxelyzeParams` per lane or one for all (default Kriegman's).
+    :param on_frame: called with the world at 0.5 s and every ``frame_every`` s after (a multiple
+        of ``turn_every``; rendering reads the state and changes nothing).
     :returns: ``distance`` (finalDistY / 4, body lengths, from the first step past 0.5 s to the
         first past 10.5 s), ``revolutions`` (turns of the back-to-front axis in the forward-up
         plane; negative: rolling forward), ``rolled`` (>= 2 turns), ``finite``; ``fitness`` is
@@ -964,12 +973,19 @@ def run_evo_gaits(sizes, phases, final_sizes=None, final_phases=None, params=Non
     a_prev = angle()
     turns = np.zeros(w.n_lanes)
     t = SETTLE_TIME
+    chunks_per_frame = max(1, round(frame_every / turn_every))
+    if on_frame is not None:
+        on_frame(w)
+    chunk = 0
     while t < EPISODE_TIME:
         t = min(EPISODE_TIME, t + turn_every)
         w.run_until(t)
         a = angle()
         turns += np.angle(np.exp(1j * (a - a_prev)))
         a_prev = a
+        chunk += 1
+        if on_frame is not None and chunk % chunks_per_frame == 0:
+            on_frame(w)
     lattice = w.params[0].lattice_dim
     distance = (w.centre()[1, :B] - y0[:B]) / lattice / BODY_LENGTH_VOXELS
     turns = turns[:B]

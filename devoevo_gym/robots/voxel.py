@@ -416,15 +416,20 @@ def voxelyze_params(morphology):
                                    mass_factor=m.mass)
 
 
-def run_voxelyze_gaits(morphologies, genes: dict) -> GaitResult:
+def run_voxelyze_gaits(morphologies, genes: dict, on_frame=None) -> GaitResult:
     """Kriegman's evaluation on the port of Voxelyze, one lane per morphology and row of ``genes``
-    (:func:`decode` output): distance finalDistY / 4 from 0.5 s to 10.5 s, in body lengths."""
+    (:func:`decode` output): distance finalDistY / 4 from 0.5 s to 10.5 s, in body lengths.
+
+    :param on_frame: called with the :class:`~devoevo_gym.physics.voxelyze.VoxelyzeWorld` every
+        50 ms after settling (one morphology only: each has its own batch)."""
     from devoevo_gym.physics import voxelyze
 
     evo_devo = not (np.array_equal(genes["size_start"], genes["size_end"])
                     and np.array_equal(genes["phase_start"], genes["phase_end"]))
     order = voxelyze.from_lattice_order
     morphologies = [Morphology.coerce(m) for m in morphologies]
+    if on_frame is not None and len(set(morphologies)) > 1:
+        raise ValueError("rendering the voxelyze model takes one morphology at a time")
     out = {k: np.zeros(len(morphologies), dtype=bool if k == "finite" else float)
            for k in ("fitness", "distance", "revolutions", "finite")}
     # one batch per morphology: Voxelyze's step follows the mass, and a batch takes one step,
@@ -435,11 +440,26 @@ def run_voxelyze_gaits(morphologies, genes: dict) -> GaitResult:
         final = (dict(final_sizes=order(part["size_end"]).T, final_phases=order(part["phase_end"]).T)
                  if evo_devo else {})
         result = voxelyze.run_evo_gaits(order(part["size_start"]).T, order(part["phase_start"]).T,
-                                        params=voxelyze_params(morphology), **final)
+                                        params=voxelyze_params(morphology), on_frame=on_frame, **final)
         for k in out:
             out[k][lanes] = result[k]
     return GaitResult(fitness=out["fitness"], distance=out["distance"], revolutions=out["revolutions"],
                       rolled=np.abs(out["revolutions"]) >= VoxelRobot.rolling_revolutions, finite=out["finite"])
+
+
+def draw_voxelyze_robot(world, lane: int = 0, width: int = 640, height: int = 400) -> np.ndarray:
+    """An RGB frame of one lane of a :class:`~devoevo_gym.physics.voxelyze.VoxelyzeWorld`: its
+    voxels as turned, scaled cubes, coloured by their actuation (their current side against
+    their grown one), in the lattice robot's view (his Y forward is its x)."""
+    from devoevo_gym.physics import voxelyze
+
+    swap = [1, 0, 2]                         # Kriegman's (X lateral, Y forward, Z up) -> (x fwd, y, z)
+    rotations = world.rotations(lane)[:, swap][:, :, swap]
+    side = world.params[0].lattice_dim
+    grown = np.float32(world.size0[:, lane] * side)
+    scales = world.scale[:, lane] / grown - 1.0 if world.t >= voxelyze.SETTLE_TIME else np.zeros(len(grown))
+    return rendering.draw_voxels(world.pos[swap, :, lane].T, world.scale[:, lane], scales, width=width,
+                                 height=height, orientations=rotations)
 
 
 class VoxelRobot(Robot):
@@ -495,9 +515,7 @@ class VoxelRobot(Robot):
     def run_gaits(self, morphologies, genotypes, keys, on_frame=None) -> GaitResult:
         genes = decode(genotypes, self.encoding)
         if self.model == "voxelyze":
-            if on_frame is not None:
-                raise ValueError("the voxelyze model does not render yet: render with model='lattice'")
-            return run_voxelyze_gaits(morphologies, genes)
+            return run_voxelyze_gaits(morphologies, genes, on_frame)
         on_chunk = None
         if on_frame is not None:
             def on_chunk(world):
@@ -506,7 +524,11 @@ class VoxelRobot(Robot):
 
         return run_voxel_gaits(make_world(morphologies, genes["size_start"], self.solver), genes, on_chunk)
 
-    def rest_world(self, morphology) -> World:
+    def rest_world(self, morphology):
+        if self.model == "voxelyze":
+            from devoevo_gym.physics import voxelyze
+
+            return voxelyze.VoxelyzeWorld(voxelyze.kriegman_cells(), voxelyze_params(morphology))
         world = make_world([morphology], [np.ones(N_VOXELS)], self.solver)
         _set_voxels(world, np.ones((1, N_VOXELS)), np.zeros((1, N_VOXELS)))
         return world
@@ -534,8 +556,8 @@ class VoxelRobot(Robot):
                                         np.broadcast_to(t, (n,))], axis=1)], axis=1)
         return np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
 
-    def draw(self, world: World, lane: int = 0) -> np.ndarray:
-        return draw_voxel_robot(world, lane)
+    def draw(self, world, lane: int = 0) -> np.ndarray:
+        return draw_voxel_robot(world, lane) if isinstance(world, World) else draw_voxelyze_robot(world, lane)
 
     def draw_closed_loop(self, world: World, lane: int = 0) -> np.ndarray:
         return draw_voxel_robot(world, lane, size_factors=np.ones(N_VOXELS))    # the commands are the scales
