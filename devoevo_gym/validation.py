@@ -150,6 +150,26 @@ def random_voxel_gaits(solver, morphology, encoding: str, n: int, seed: int = 0)
     return run_voxel_gaits(voxel_world([morphology] * n, genes["size_start"], solver), genes)
 
 
+#: the Voxelyze port's references: the same model at half and a quarter of Voxelyze's step
+VOXELYZE_STEP_FACTORS = {"reference": 0.5, "finer reference": 0.25}
+
+
+def random_voxelyze_gaits(morphology, encoding: str, n: int, seed: int = 0, dt_factor: float = 1.0) -> dict:
+    """:func:`random_voxel_gaits`' genotypes on the Voxelyze port (``model="voxelyze"``), its step
+    ``dt_factor`` times Voxelyze's own (DtFrac 0.35 of the stable step)."""
+    from devoevo_gym.physics import voxelyze
+    from devoevo_gym.robots import voxel as vx
+
+    genes = vx.decode(np.random.default_rng(seed).random((n, vx.n_genes(encoding))), encoding)
+    order = voxelyze.from_lattice_order
+    params = vx.voxelyze_params(morphology)
+    final = ({} if encoding == "evo" else
+             dict(final_sizes=order(genes["size_end"]).T, final_phases=order(genes["phase_end"]).T))
+    out = voxelyze.run_evo_gaits(order(genes["size_start"]).T, order(genes["phase_start"]).T, params=params,
+                                 dt=params.dt() * dt_factor, **final)
+    return {"fitness": out["fitness"], "revolutions": out["revolutions"], "rolled": out["rolled"]}
+
+
 def compare(fitness, reference, rolled, reference_rolled) -> dict:
     """Distribution agreement of two sets of per-gait fitness (same gaits, same order)."""
     from scipy import stats

@@ -338,3 +338,20 @@ def test_a_light_robot_rolls_as_in_voxelyze():
     assert out["steps"] == 133287
     assert out["distance"][0] * 4 == pytest.approx(78.8605, abs=1e-3)
     assert out["rolled"][0] and 9 < abs(out["revolutions"][0]) < 10.5
+
+
+@pytest.mark.slow
+def test_halving_voxelyzes_step_keeps_random_gaits():
+    """The small version of the port's convergence check (python -m devoevo_gym.benchmarks.physics
+    --voxelyze-gaits 20): 8 random adult evo gaits at half of Voxelyze's step rank as at its own
+    (Spearman 0.98 measured) and move by at most 0.052 body lengths (0.1 allowed)."""
+    from scipy import stats
+
+    from devoevo_gym import validation as v
+    from devoevo_gym.morphology import Morphology
+
+    own = v.random_voxelyze_gaits(Morphology(), "evo", 8, seed=0)
+    half = v.random_voxelyze_gaits(Morphology(), "evo", 8, seed=0, dt_factor=0.5)
+    assert stats.spearmanr(own["fitness"], half["fitness"])[0] >= 0.9
+    assert np.abs(own["fitness"] - half["fitness"]).max() < 0.1
+    assert not own["rolled"].any() and not half["rolled"].any()

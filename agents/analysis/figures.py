@@ -383,9 +383,10 @@ def figure_champions(champions, unit: str = "body lengths"):
     top = max(float(champions.fitness.max()), HIGH_ROLLING_BODY_LENGTHS) * 1.08
     ax.axhspan(ROLLING_BODY_LENGTHS, HIGH_ROLLING_BODY_LENGTHS, color="C3", alpha=0.07, lw=0)
     ax.axhspan(HIGH_ROLLING_BODY_LENGTHS, top, color="C3", alpha=0.15, lw=0)
-    for y, label in ((ROLLING_BODY_LENGTHS / 2, "paper: shuffling"), ((ROLLING_BODY_LENGTHS + HIGH_ROLLING_BODY_LENGTHS) / 2,
-                                                                     "low rolling"),
-                     ((HIGH_ROLLING_BODY_LENGTHS + top) / 2, "high rolling")):
+    classes = ((ROLLING_BODY_LENGTHS / 2, "paper: shuffling"),
+               ((ROLLING_BODY_LENGTHS + HIGH_ROLLING_BODY_LENGTHS) / 2, "low rolling"),
+               ((HIGH_ROLLING_BODY_LENGTHS + top) / 2, "high rolling"))
+    for y, label in classes:
         ax.text(len(conditions) - 0.45, y, label, fontsize=8, color="0.35", va="center", ha="right")
     rng = np.random.default_rng(0)
     for k, condition in enumerate(conditions):

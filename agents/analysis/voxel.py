@@ -133,7 +133,7 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
         runs, rolling = t.rolling.loc[c, "runs"], t.rolling.loc[c, "rolling"]
         lines.append(f"| {c} | {runs} | " + " | ".join(cells) + f" | {rolling}/{runs} |")
     ch = t.champions
-    lines += ["", f"## Champions and rolling", "",
+    lines += ["", "## Champions and rolling", "",
               f"Each run's champion (its fittest evaluation): distance in body lengths and turns of the body "
               f"(rolling: at least {ROLLING_TURNS:g} turns, whatever the distance); runs that evaluated a rolling "
               f"member at all, and the generation they first did (`champions.csv` has every run).", "",

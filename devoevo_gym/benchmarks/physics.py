@@ -54,12 +54,20 @@ def default_cache() -> Path:
 def engine_fingerprint(solver: Solver, robot: str = "starfish") -> str:
     """A hash of what the engine computes with ``solver``: three starfish gaits with motor noise
     (``run_gaits(steps=400)``, which runs through the settling, to step 1885, and stops there),
-    or 400 steps of two voxel robots settling.
+    400 steps of two voxel robots settling, or (``robot="voxelyze"``) 2 500 steps of the
+    Voxelyze port, which has no solver setting.
 
     Cached results are keyed by it: a change of the engine's numerics recomputes them, a
     change that keeps every bit (a refactor, a faster kernel) does not.
     """
     rng = np.random.default_rng(0)
+    if robot == "voxelyze":             # the port ignores the solver: 2 500 of its steps, actuation included
+        from devoevo_gym.physics import voxelyze
+
+        world = voxelyze.VoxelyzeWorld(voxelyze.kriegman_cells(), n_lanes=2, sizes=0.25 + 1.5 * rng.random((48, 2)),
+                                       phases=rng.random((48, 2)))
+        world.run(2500)
+        return hashlib.sha1(world.pos.tobytes() + world.quat.tobytes()).hexdigest()[:12]
     if robot == "voxel":
         from devoevo_gym.robots.voxel import make_world as voxel_world
         from devoevo_gym.robots import voxel as vx
@@ -184,6 +192,25 @@ def voxel_convergence_table(solver: Solver, gaits: int, cache) -> tuple[list[str
     return rows, ok
 
 
+def voxelyze_convergence_table(gaits: int, cache) -> tuple[list[str], bool]:
+    """The Voxelyze port at Voxelyze's step against itself at half and a quarter of it, both
+    encodings, over the voxel morphologies (the same random genotypes as the lattice's check)."""
+    rows, ok = [], True
+    for encoding in ("evo", "evo-devo"):
+        for name, morphology in v.VOXEL_CONVERGENCE.items():
+            refs = {}
+            for label, factor in v.VOXELYZE_STEP_FACTORS.items():
+                refs[label] = _cached(cache, _key("voxelyze", Solver.parse(DEFAULT_SOLVER), encoding, name, gaits,
+                                                  factor, robot="voxelyze"),
+                                      lambda m=morphology, e=encoding, f=factor: v.random_voxelyze_gaits(m, e, gaits,
+                                                                                                         dt_factor=f))
+            row, passed = _convergence_row(f"{encoding}, {name}", v.random_voxelyze_gaits(morphology, encoding, gaits),
+                                           refs["finer reference"], refs["reference"])
+            rows.append(row)
+            ok &= passed
+    return rows, ok
+
+
 def energy_figure(solvers, out: Path, seconds: float = 20.0):
     """Total mechanical energy of a passive drop at mass 1/8 over time, one line per solver."""
     import matplotlib
@@ -219,6 +246,9 @@ def main(argv=None) -> int:
     parser.add_argument("--skip-convergence", action="store_true")
     parser.add_argument("--voxel-gaits", type=int, default=0, help="also the voxel robot's convergence, "
                                                                    "with this many random gaits per morphology")
+    parser.add_argument("--voxelyze-gaits", type=int, default=0,
+                        help="also the Voxelyze port's convergence (model='voxelyze': its own step against dt/2 "
+                             "and dt/4), with this many random gaits per morphology")
     args = parser.parse_args(argv)
     if args.no_cache:
         args.cache = None
@@ -262,6 +292,16 @@ def main(argv=None) -> int:
                          f"`{v.VOXEL_FINER_REFERENCE.spec}`",
                  ["encoding, morphology", *gait_columns[:-1], "Spearman (dt/8 reference's)"],
                  *voxel_convergence_table(solver, args.voxel_gaits, args.cache))
+    if args.voxelyze_gaits:
+        section = v.VOXELYZE_STEP_FACTORS
+        rows, ok = voxelyze_convergence_table(args.voxelyze_gaits, args.cache)
+        block = [f"### `model=\"voxelyze\"`: convergence, {args.voxelyze_gaits} random gaits (body lengths), "
+                 f"Voxelyze's step against dt × {section['finer reference']:g} (dt × {section['reference']:g}'s "
+                 f"agreement as the bar)", "", "| encoding, morphology | " + " | ".join(gait_columns[:-1])
+                 + " | Spearman (dt/2 reference's) | |", "|" + "---|" * (len(gait_columns) + 2), *rows, ""]
+        lines.extend(block)
+        all_ok["voxelyze"] = ok
+        print("\n".join(block), flush=True)
     lines.append("Verdict: " + ", ".join(f"`{s}` {'passes' if ok else 'fails'}" for s, ok in all_ok.items())
                  + " (over the supported range).")
     print(lines[-1])

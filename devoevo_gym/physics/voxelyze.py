@@ -662,8 +662,8 @@ def _voxel_pass(vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom, scal
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _run(n_steps, t, dt, bond_a, bond_b, bond_axis, vox_bond, vox_role, fixed, lane, pos, quat, linmom, angmom,
-         scale, small, last, force, m1, m2, ext_force, col_a, col_b, col_list, col_count, col_travel, col_force, collisions,
-         horizon, size0, size1, phase0, phase1, bond_z, slow_z, col_z, floor,
+         scale, small, last, force, m1, m2, ext_force, col_a, col_b, col_list, col_count, col_travel, col_force,
+         collisions, horizon, size0, size1, phase0, phase1, bond_z, slow_z, col_z, floor,
          init_time, min_temp_fact, growth_amp, growth_start, growth_time):
     acc = np.empty((6, pos.shape[2]))
     vmax2 = np.empty(pos.shape[2])
@@ -843,8 +843,7 @@ class VoxelyzeWorld:
         self.t = _run(int(n_steps), self.t, self.dt, self.bond_a, self.bond_b, self.bond_axis, self.vox_bond,
                       self.vox_role, self.fixed, self.lane, self.pos, self.quat, self.linmom, self.angmom,
                       self.scale, self.small, self.last, self.force, self.m1, self.m2, self.ext_force,
-                      self.col_a, self.col_b, self.col_list, self.col_count, self.col_travel,
-                      self.col_force,
+                      self.col_a, self.col_b, self.col_list, self.col_count, self.col_travel, self.col_force,
                       p.self_collisions and len(self.col_a) > 0, p.collision_horizon, self.size0, self.size1,
                       self.phase0, self.phase1, p.bond_damping, p.slow_damping,
                       p.col_damping, p.floor, p.init_time, p.min_temp_fact, p.growth_amplitude,
