@@ -220,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay = sub.add_parser("replay", help="film the best member of a run's generation")
     replay.add_argument("run_dir", help="a run folder (seed_0001, ...)")
     replay.add_argument("--generation", type=_positive_int, help="default: the last")
-    replay.add_argument("--video", default="replay.mp4", help=".mp4 or .gif")
+    replay.add_argument("--video", default="replay.mp4", help=".mp4, .gif, or .png (a film strip of 6 frames)")
     replay.add_argument("--seed", type=int, default=0, help="motor-noise seed of the replay")
     replay.set_defaults(func=cmd_replay)
 

@@ -126,11 +126,15 @@ def draw_voxels(centres, sizes, scales, *, width=640, height=400, view_width=0.1
     return np.asarray(img, dtype=np.uint8)
 
 
+STRIP_FRAMES = 6
+
+
 def save_video(frames, path, fps: int = 20):
     """Write frames (a sequence of (H, W, 3) uint8 arrays) to ``path``.
 
-    The format follows the suffix: ``.gif`` (Pillow) or ``.mp4`` (imageio with
-    its bundled ffmpeg).  Returns the path.
+    The format follows the suffix: ``.gif`` (Pillow), ``.mp4`` (imageio with
+    its bundled ffmpeg) or ``.png``, a film strip of :data:`STRIP_FRAMES` frames
+    side by side.  Returns the path.
     """
     path = Path(path)
     frames = [np.asarray(f, dtype=np.uint8) for f in frames]
@@ -151,8 +155,11 @@ def save_video(frames, path, fps: int = 20):
             for f in frames:
                 writer.append_data(f)
         os.replace(tmp, path)
+    elif suffix == ".png":                 # a film strip: the first, last and evenly spaced frames between
+        picks = np.linspace(0, len(frames) - 1, min(STRIP_FRAMES, len(frames))).round().astype(int)
+        Image.fromarray(np.concatenate([frames[k] for k in picks], axis=1)).save(path)
     else:
-        raise ValueError(f"unknown video format {suffix!r}: use .mp4 or .gif")
+        raise ValueError(f"unknown video format {suffix!r}: use .mp4, .gif or .png (a film strip)")
     return path
 
 
@@ -161,7 +168,7 @@ def record_gait(genotype, path, *, morphology=None, seed: int = 0, env_id="DevoE
     """Simulate one gait episode and write it as a video.
 
     :param genotype: the normalised genotype (the env's action).
-    :param path: ``.mp4`` or ``.gif``.
+    :param path: ``.mp4``, ``.gif`` or ``.png`` (a film strip).
     :returns: the step's ``info`` (distance, revolutions, rolled, ...).
     """
     import gymnasium as gym

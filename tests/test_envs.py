@@ -264,3 +264,11 @@ def test_rendering_and_video(tmp_path, rng):
     assert set(info) >= {"distance", "revolutions", "rolled", "finite", "diverged"}
     save_video([frame] * 5, tmp_path / "still.gif", fps=5)
     assert (tmp_path / "still.gif").stat().st_size > 1000
+    from PIL import Image
+
+    frames = [np.full((4, 3, 3), k, np.uint8) for k in range(11)]
+    save_video(frames, tmp_path / "strip.png")                   # a film strip: frames 0, 2, 4, 6, 8, 10
+    strip = np.asarray(Image.open(tmp_path / "strip.png"))
+    assert strip.shape == (4, 18, 3) and list(strip[0, ::3, 0]) == [0, 2, 4, 6, 8, 10]
+    with pytest.raises(ValueError, match="unknown video format"):
+        save_video(frames, tmp_path / "film.avi")
