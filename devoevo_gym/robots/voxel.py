@@ -495,7 +495,10 @@ class VoxelRobot(Robot):
 
     @classmethod
     def dynamics(cls, env_kwargs=None) -> str:
-        return DYNAMICS[(env_kwargs or {}).get("model", "lattice")]
+        model = (env_kwargs or {}).get("model", "lattice")
+        if model not in DYNAMICS:
+            raise ValueError(f"unknown voxel model {model!r}; use one of {MODELS}")
+        return DYNAMICS[model]
 
     def __init__(self, solver=None, encoding: str = "evo", model: str = "lattice"):
         if model not in MODELS:
