@@ -211,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="as of this generation (the end of development, or a study still running): later "
                           "generations and the runs not there yet are left out; once every run has reached "
                           "GENERATION + 50, the final fitness of generations GENERATION+1 to +50 (the first "
-                          "window of adult bodies when development ends at GENERATION) is reported too")
+                          "window of adult bodies when development ends at GENERATION) is reported too (starfish)")
     rep.add_argument("--pair", type=_pair, action="append", default=[], metavar="CONDITION:REFERENCE",
                      help="also test CONDITION against REFERENCE seed by seed, besides every condition "
                           "against the first (repeatable), e.g. mass0.125:paper-mass0.125")

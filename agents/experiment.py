@@ -232,8 +232,9 @@ def _run_configs(dirs) -> list[dict]:
 
 def report(paths, out, at: int | None = None, pairs=()) -> Path:
     """The report of condition or experiment folders (the first condition is the reference):
-    the paper's, or Kriegman et al.'s for voxel runs; ``at``: as of that generation (and the
-    first 50 generations after it, once every run has reached them) and ``pairs``: more
+    the paper's, or Kriegman et al.'s for voxel runs; ``at``: as of that generation (starfish:
+    and the first 50 generations after it, once every run has reached them; voxel: the runs that
+    have reached it, up to it, so that runs still going compare at one generation) and ``pairs``: more
     ``(condition, reference)`` pairs to test (starfish)."""
     from agents import analysis
 
@@ -243,10 +244,10 @@ def report(paths, out, at: int | None = None, pairs=()) -> Path:
     configs = _run_configs(dirs)
     if any(robot_of(c["env_id"]).report == "voxel" for c in configs):
         # Kriegman et al.'s conventions: medians, bootstrapped CIs, shuffling/rolling split
-        if at is not None or pairs:
-            raise ValueError("--at and --pair apply to starfish reports")
+        if pairs:
+            raise ValueError("--pair applies to starfish reports")
         development = max(parse_schedule(c["schedule"]).length for c in configs)
-        return analysis.voxel_report(dirs, out, development_end=development or None)
+        return analysis.voxel_report(dirs, out, development_end=development or None, at=at)
     # each condition's last generation of development across generations (records name conditions
     # by folder); evo-devo grows within every episode, so its bodies are never adult in its records
     development = {d.name: schedule.length for d in dirs for c in _run_configs([d])

@@ -472,6 +472,14 @@ def test_voxel_report(tmp_path, monkeypatch):
     champions = pd.read_csv(tmp_path / "champions.csv")
     assert len(champions) == 12 and champions.rolls.all()        # the last member rolls, and is the best
     assert "| evo | 6 | 26.50 [24.00, 29.00] | 6/6 | 6/6 | 1 |" in text
+    # as of generation 20 (runs still going compare at one generation); runs not there yet are left out
+    short = synthetic_run("devo-evo", 7, 12, fitness=lambda g, i: 1000.0)
+    monkeypatch.setattr(analysis.voxel, "load_records", lambda *dirs, **kwargs: pd.concat([frame, short]))
+    text = analysis.voxel_report(["evo", "devo-evo"], tmp_path / "at", at=20).read_text()
+    assert "end (gen 20)" in text and "| evo | 6 | 16.50 [" in text and "| devo-evo | 6 | 26.50 [" in text
+    assert pd.read_csv(tmp_path / "at" / "champions.csv").generation.max() == 20
+    with pytest.raises(ValueError, match="no run has reached generation 41"):
+        analysis.voxel_report(["evo"], tmp_path / "none", at=41)
 
 
 def test_voxel_champions_and_first_rolling_generation():

@@ -152,14 +152,21 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
     return "\n".join(lines)
 
 
-def voxel_report(condition_dirs, out, development_end=None, reference=None) -> Path:
+def voxel_report(condition_dirs, out, development_end=None, reference=None, at=None) -> Path:
     """The voxel experiment's figures (PNG and SVG) and ``report.md``: per condition the
     median best fitness at the end of development and at the end, with 95 % bootstrapped
     CIs, rolling runs, paired Wilcoxon tests against ``reference`` (default: the first), and
-    every run's champion with its turns (``champions.csv``).
+    every run's champion with its turns (``champions.csv``); ``at``: as of that generation, the
+    runs that have reached it.
     Negative fitness counts as 0 in the figures and the table, as in Kriegman's plots."""
     out = Path(out)
-    tables = voxel_tables(load_records(*condition_dirs), development_end, reference)
+    frame = load_records(*condition_dirs)
+    if at is not None:       # as of generation ``at`` (runs still going compare at one generation)
+        reached = frame.groupby(["condition", "seed"]).generation.transform("max") >= at
+        frame = frame[reached & (frame.generation <= at)]
+        if frame.empty:
+            raise ValueError(f"no run has reached generation {at}")
+    tables = voxel_tables(frame, development_end, reference)
     figures = {"median_fitness": figure_median_fitness(tables.best, development_end=development_end),
                "trajectories": figure_trajectories(tables.best),
                "champions": figure_champions(tables.champions)}
