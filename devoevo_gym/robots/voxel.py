@@ -468,7 +468,7 @@ class VoxelRobot(Robot):
     :param solver: the lattice model's solver (``"converged"`` means :data:`CONVERGED_SOLVER`).
     :param encoding: the gait genotype, ``"evo"`` or ``"evo-devo"``.
     :param model: its gait dynamics, ``"lattice"`` or ``"voxelyze"`` (:data:`MODELS`); the
-        closed-loop env and rendering use the lattice.
+        closed-loop env uses the lattice.
     """
 
     name = "voxel"
