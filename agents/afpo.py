@@ -112,12 +112,16 @@ class AFPO(Optimizer):
     :param sigma: mutation step in normalised units (N(0, 1) on [-1, 1] genes
         is N(0, 0.5) here); mutated genes are clipped to [0, 1].
     :param rate_sigma: the rates' additive mutation (default 4 / groups, his 4/48).
-    :param reevaluate: whether survivors are evaluated again each generation
-        (needed under development or motor noise; the paper's devo-evo does).
+    :param reevaluate: whether survivors are evaluated again each generation: ``True``
+        (needed under motor noise), ``False`` (a deterministic robot that does not develop:
+        a survivor keeps its fitness), or ``N``, in generations 2 to N only (the paper's
+        devo-evo: while the body develops, then no more).  In an experiment file,
+        ``"development"`` stands for the condition's development length.
     """
 
     name = "afpo"
     gene_groups_parameter = "rate_groups"
+    development_parameter = "reevaluate"
 
     def __init__(self, dim: int, seed: int = 0, population: int = 30, rate_groups=None, sigma: float = 0.5,
                  reevaluate: bool = True, rate_sigma: float | None = None):
@@ -133,7 +137,15 @@ class AFPO(Optimizer):
             raise ValueError(f"rate_sigma must be >= 0, got {rate_sigma}")
         self.network_probability = 1.0 / len(self.networks)
         self.sigma = float(sigma)
-        self.reevaluate = bool(reevaluate)
+        if isinstance(reevaluate, (bool, np.bool_)):
+            self.reevaluate_until = None if reevaluate else 0      # None: every generation
+        elif isinstance(reevaluate, (int, np.integer)) and reevaluate >= 0:
+            self.reevaluate_until = int(reevaluate)
+        else:
+            raise ValueError(f"reevaluate must be true, false or a number of generations >= 0, got {reevaluate!r}"
+                             + (' ("development" is resolved by experiment files, which know the schedule)'
+                                if reevaluate == "development" else ""))
+        self.generation = 0          # generations told
         # the survivors (None before the first tell)
         self.genotypes = self.rates = self.ages = self.ids = self.parents = self.fitness = None
         self._pool = None            # the last ask's pool and its number of survivors
@@ -147,9 +159,16 @@ class AFPO(Optimizer):
                                                   "a generation then evaluates 2N + 1)")}
 
     @property
+    def reevaluate(self) -> bool:
+        """Whether the next generation evaluates its survivors again."""
+        return self.reevaluate_until is None or self.generation + 1 <= self.reevaluate_until
+
+    @property
     def evaluations_per_generation(self) -> int:
-        """Survivors (when re-evaluated), their clones and one newcomer."""
-        return (2 if self.reevaluate else 1) * self.population + 1
+        """Survivors (when re-evaluated), their clones and one newcomer, in the next generation
+        once the run is under way."""
+        again = self.reevaluate_until is None or max(2, self.generation + 1) <= self.reevaluate_until
+        return (2 if again else 1) * self.population + 1
 
     def _mutate_rates(self, rates):
         """Every rate, additively (Evo.py: META_MUT_RATE 48/48, META_MUT_SCALE 4/48), within [1/groups, 1]."""
@@ -192,23 +211,25 @@ class AFPO(Optimizer):
                         parents=np.concatenate([self.ids, self.ids, [-1]]))
             survivors = n
         self._pool = (pool, survivors)
-        evaluate = slice(0, None) if self.reevaluate or survivors == 0 else slice(survivors, None)
+        self._reevaluated = self.reevaluate or survivors == 0
+        evaluate = slice(0, None) if self._reevaluated else slice(survivors, None)
         self.member_ids, self.parent_ids = pool["ids"][evaluate], pool["parents"][evaluate]
         return pool["genotypes"][evaluate]
 
     def _tell(self, genotypes, fitness) -> None:
         pool, survivors = self._pool
-        if not self.reevaluate and survivors:
+        if not self._reevaluated:
             fitness = np.concatenate([self.fitness, fitness])     # survivors keep the fitness they were told
         keep = pareto_select(fitness, pool["ages"], pool["ids"], self.population, self.rng)
         self.genotypes, self.rates = pool["genotypes"][keep], pool["rates"][keep]
         self.ages = pool["ages"][keep] + 1
         self.ids, self.parents, self.fitness = pool["ids"][keep], pool["parents"][keep], fitness[keep]
         self._pool = None
+        self.generation += 1
 
     def state_dict(self) -> dict:
         state = super().state_dict()
-        state.update(population=self.population)
+        state.update(population=self.population, generation=self.generation)
         for name in ("genotypes", "rates", "ages", "ids", "parents", "fitness"):
             value = getattr(self, name)
             state[name] = None if value is None else value.tolist()
@@ -220,4 +241,10 @@ class AFPO(Optimizer):
                             ("parents", np.int64), ("fitness", float)):
             value = state[name]
             setattr(self, name, None if value is None else np.asarray(value, dtype=dtype))
+        if "generation" in state:
+            self.generation = int(state["generation"])
+        elif self.reevaluate_until not in (None, 0):
+            raise ValueError("this AFPO checkpoint does not say its generation (written before 0.5), so it "
+                             "cannot re-evaluate for a number of generations: resume it with reevaluate true "
+                             "or false")
         self._pool = None

@@ -71,6 +71,11 @@ class Optimizer(abc.ABC):
     #: if the optimiser has no use for them.
     gene_groups_parameter: str | None = None
 
+    #: The constructor parameter in which experiment files resolve the value
+    #: ``"development"`` to the condition's development length in generations
+    #: (AFPO's ``reevaluate``: re-evaluate while the body develops), or None.
+    development_parameter: str | None = None
+
     def __init__(self, dim: int, seed: int = 0):
         if int(dim) < 1:
             raise ValueError(f"dim must be >= 1, got {dim}")

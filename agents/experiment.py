@@ -57,13 +57,29 @@ def run_dir_name(seed: int) -> str:
     return f"seed_{seed:04d}"
 
 
+DEVELOPMENT = "development"
+
+
 def optimizer_options(optimizer: str, population=None, env_id: str = DEFAULT_ENV, encoding=None,
-                      optimizer_kwargs=None) -> dict:
+                      optimizer_kwargs=None, schedule=None) -> dict:
     """The optimiser's constructor arguments: ``optimizer_kwargs``, what the optimiser makes of
     ``population`` (its own :meth:`~agents.base.Optimizer.parse_population`; None: its default),
-    and the env's gene groups (:mod:`devoevo_gym.registry`) if the optimiser takes them."""
+    and the env's gene groups (:mod:`devoevo_gym.registry`) if the optimiser takes them.
+
+    :param schedule: the condition's schedule: its development length (generations; 0 for
+        evo-devo, adult from generation to generation) replaces ``"development"`` in the
+        optimiser's :attr:`~agents.base.Optimizer.development_parameter` (AFPO's ``reevaluate``)."""
     cls = resolve_optimizer(optimizer)
     kwargs = dict(optimizer_kwargs or {})
+    parameter = cls.development_parameter
+    if DEVELOPMENT in kwargs.values():
+        name = next(k for k, v in kwargs.items() if v == DEVELOPMENT)
+        if name != parameter:
+            raise ValueError(f'"{DEVELOPMENT}" stands for the development length only in '
+                             f"{parameter or 'no parameter'} of {optimizer!r}, not in {name}")
+        if schedule is None:
+            raise ValueError(f'{name} = "{DEVELOPMENT}" needs the condition\'s schedule')
+        kwargs[name] = parse_schedule(schedule).across_generations.length
     kwargs.update(cls.parse_population(population))
     groups = robot_of(env_id).gene_groups(encoding)
     if groups is not None and cls.gene_groups_parameter:
@@ -97,7 +113,7 @@ def condition_tasks(out, schedule, generations, seeds, population=None, optimize
     """
     out = Path(out)
     _check_env(env_id)
-    kwargs = optimizer_options(optimizer, population, env_id, encoding, optimizer_kwargs)
+    kwargs = optimizer_options(optimizer, population, env_id, encoding, optimizer_kwargs, schedule)
     name = condition or out.name
     options = robot_of(env_id).gait_options
     for option, value in (("episode_time", episode_time), ("encoding", encoding), ("model", model)):

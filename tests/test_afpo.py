@@ -139,6 +139,31 @@ def test_without_reevaluation_only_new_members_are_asked():
     assert len(opt.ask()) == 3 + 1
 
 
+def test_reevaluation_for_a_number_of_generations():
+    """reevaluate=N: survivors evaluated again in generations 2..N (the paper's devo-evo, while the
+    body develops), then they keep the fitness they were last told; a checkpoint resumes it."""
+    opt = AFPO(dim=3, seed=2, population=3, reevaluate=3)
+    asked = []
+    for generation in range(1, 7):
+        if generation == 4:                                   # resume from a checkpoint
+            state = json.loads(json.dumps(opt.state_dict()))
+            opt = AFPO(dim=3, seed=0, population=3, reevaluate=3)
+            opt.load_state_dict(state)
+        g = opt.ask()
+        asked.append(len(g))
+        opt.tell(g, np.arange(len(g), dtype=float) + generation)
+    assert asked == [3, 7, 7, 4, 4, 4]
+    told = opt.fitness.copy()
+    opt.tell(opt.ask(), np.zeros(4))
+    survivors = np.isin(opt.ids, np.arange(opt.next_id - 4))   # kept from before: their old fitness
+    assert survivors.any() and set(opt.fitness[survivors]) <= set(told)
+    assert AFPO(dim=3, population=3, reevaluate=1).evaluations_per_generation == 4
+    assert AFPO(dim=3, population=3, reevaluate=2).evaluations_per_generation == 7
+    for bad in (-1, 2.5, "development", None):
+        with pytest.raises(ValueError, match="reevaluate"):
+            AFPO(dim=3, reevaluate=bad)
+
+
 @pytest.mark.parametrize("groups", [None, [[0, 1], [0, 1, 2]]])
 def test_state_dict_round_trip(groups):
     a = AFPO(dim=5, seed=3, population=4, rate_groups=groups)

@@ -648,7 +648,14 @@ def test_experiment_files_pass_optimizer_arguments(tmp_path):
     tasks, _, _ = experiment_tasks(spec)
     per_generation = {c.condition: c.make_optimizer(72).evaluations_per_generation for c, _ in tasks}
     assert per_generation == {"evo": 31, "devo-evo": 61}
+    # "development": AFPO re-evaluates while each condition's body develops (none for the adult)
+    spec_dev = {**spec, "optimizer_kwargs": {"reevaluate": "development"},
+                "conditions": {"evo": "adult", "devo-evo": "linear-mass:0.25@2", "evo-devo": "evo-devo:0.5"}}
+    resolved = {c.condition: c.optimizer_kwargs["reevaluate"] for c, _ in experiment_tasks(spec_dev)[0]}
+    assert resolved == {"evo": 0, "devo-evo": 2, "evo-devo": 0}
     for bad, message in (({"optimizer_kwargs": 3}, "is a table"), ({"optimizer_kwargs": {"bogus": 1}}, "bogus"),
+                         ({"optimizer_kwargs": {"mu": "development"}, "optimizer": "mu-lambda",
+                           "population": None}, "development length only"),
                          ({"conditions": {"a": {"schedule": "adult", "seed": 1}}}, "optionally 'solver'")):
         with pytest.raises(ValueError, match=message):
             experiment_tasks({**spec, **bad})
