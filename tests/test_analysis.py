@@ -447,6 +447,23 @@ def test_population_best_without_and_with_reevaluation():
     assert best.loc[3] == 3 and best.loc[5] == 23
 
 
+def test_population_best_when_survivors_are_reevaluated_only_during_development():
+    """AFPO's reevaluate=5: generations 2-5 evaluate the same members again (their fitness falls
+    as the body grows), 6-8 only newcomers.  After 5 the population keeps its survivors with the
+    fitness told at 5: the best is 7, not the newcomers' 1 nor the run's maximum 11; the champion
+    is the fittest since the last re-evaluation."""
+    rows = [dict(condition="devo-evo", seed=1, generation=g, index=i, member=i, parent=-1, fitness=10.0 - g + i,
+                 rolled=False, revolutions=0.0, genotype=[0.0]) for g in range(1, 6) for i in range(3)]
+    rows += [dict(condition="devo-evo", seed=1, generation=g, index=0, member=100 + g, parent=-1, fitness=1.0,
+                  rolled=False, revolutions=0.0, genotype=[0.0]) for g in range(6, 9)]
+    frame = pd.DataFrame(rows)
+    assert analysis.measures.reevaluated(frame).tolist() == [False, True, True, True, True, False, False, False]
+    best = analysis.population_best(frame).set_index("generation").best
+    assert best.tolist() == [11.0, 10.0, 9.0, 8.0, 7.0, 7.0, 7.0, 7.0]
+    champion = analysis.voxel.voxel_champions(frame).iloc[0]
+    assert (champion.fitness, champion.champion_generation) == (7.0, 5)
+
+
 def test_voxel_report(tmp_path, monkeypatch):
     frames = []
     for seed in range(1, 7):

@@ -175,22 +175,33 @@ def genealogy_fitness_correlation(summary: pd.DataFrame) -> pd.DataFrame:
 ROLLING_BODY_LENGTHS = 30.0     # the paper's split of voxel gaits: shuffling below, rolling above
 
 
+def reevaluated(run: pd.DataFrame) -> pd.Series:
+    """Per generation of one run (index, sorted): whether it evaluated its survivors again
+    (recorded a member first recorded in an earlier generation)."""
+    first = run.groupby("member").generation.transform("min")
+    again = (run.generation > first).groupby(run.generation).any()
+    return again.sort_index()
+
+
 def population_best(frame) -> pd.DataFrame:
     """Fitness of the best member of the population at each generation of each run.
 
-    Runs that re-evaluate their survivors (a member id recorded in several
-    generations) hold every member's current fitness in each generation.  Runs
-    that do not re-evaluate record only the newcomers, but always keep their
-    best member, so the population's best is the best found so far.  Columns
-    condition, seed, generation, best.
+    A generation that re-evaluates its survivors (members recorded before) holds every
+    member's current fitness.  One that does not records only its newcomers, but the
+    population keeps its best member with the fitness it was told, so its best is the best
+    since the last re-evaluating generation (AFPO's ``reevaluate``: always, never, or while
+    the body develops).  Columns condition, seed, generation, best.
     """
     rows = []
     for (condition, seed), run in frame.groupby(["condition", "seed"], sort=False):
-        best = run.groupby("generation")["fitness"].max().sort_index()
-        if not run.member.duplicated().any():
-            best = best.cummax()
-        rows.append(pd.DataFrame({"condition": condition, "seed": seed, "generation": best.index,
-                                  "best": best.to_numpy()}))
+        maxima = run.groupby("generation")["fitness"].max().sort_index()
+        fresh = reevaluated(run).reindex(maxima.index).to_numpy()
+        best = maxima.to_numpy().copy()
+        for k in range(1, len(best)):
+            if not fresh[k]:
+                best[k] = max(best[k], best[k - 1])
+        rows.append(pd.DataFrame({"condition": condition, "seed": seed, "generation": maxima.index,
+                                  "best": best}))
     return pd.concat(rows, ignore_index=True)
 
 

@@ -13,7 +13,8 @@ from pathlib import Path
 import pandas as pd
 
 from agents.analysis.figures import _save, figure_champions, figure_median_fitness, figure_trajectories
-from agents.analysis.measures import ROLLING_BODY_LENGTHS, _conditions, clipped_at_zero, population_best
+from agents.analysis.measures import (ROLLING_BODY_LENGTHS, _conditions, clipped_at_zero, population_best,
+                                      reevaluated)
 from agents.analysis.statistics import bootstrap_median_ci, paired_by_seed
 from agents.records import load_records
 
@@ -93,15 +94,17 @@ def voxel_tables(frame, development_end=None, reference=None) -> VoxelTables:
 
 
 def voxel_champions(frame) -> pd.DataFrame:
-    """One row per run: its champion (the fittest evaluation: in a run that re-evaluates its
-    survivors, the fittest of its last generation) with its distance (``fitness``, body lengths)
+    """One row per run: its champion (the fittest evaluation since the run last re-evaluated its
+    survivors: the fittest of the last generation in a run that always does, of the whole run in
+    one that never does) with its distance (``fitness``, body lengths)
     and turns (``revolutions``, negative: forward), whether it rolls (at least
     :data:`ROLLING_TURNS` turns, whatever its distance), and the run's rolling members:
     ``first_rolled``, the first generation with one (NaN: never), and their count."""
     rows = []
     for (condition, seed), run in frame.groupby(["condition", "seed"], sort=False):
         last = int(run.generation.max())
-        pool = run[run.generation == last] if run.member.duplicated().any() else run
+        again = reevaluated(run)
+        pool = run[run.generation >= again.index[again.to_numpy()].max()] if again.any() else run
         champion = pool.loc[pool.fitness.idxmax()]
         rolled = run.revolutions.abs() >= ROLLING_TURNS
         rows.append({"condition": condition, "seed": int(seed), "generation": last,
