@@ -53,6 +53,16 @@ def _pair(text):
     return condition, reference
 
 
+def _cost_matched(text):
+    """CONDITION@GENERATION:OTHER, e.g. devo-evo@200:evo-devo."""
+    head, sep, other = text.partition(":")
+    condition, at, generation = head.rpartition("@")[0], "@" in head, head.rpartition("@")[2]
+    if not sep or not at or not condition or not other or not generation.isdigit() or int(generation) < 1:
+        raise argparse.ArgumentTypeError(f"expected CONDITION@GENERATION:OTHER, e.g. devo-evo@200:evo-devo, "
+                                         f"got {text!r}")
+    return condition, int(generation), other
+
+
 def cmd_evolve(args) -> int:
     if args.config:
         tasks, dirs, out = experiment.experiment_tasks(experiment.load_experiment(args.config), args.out)
@@ -87,7 +97,7 @@ def cmd_plot(args) -> int:
 
 
 def cmd_report(args) -> int:
-    print(f"report: {experiment.report(args.dirs, args.out, at=args.at, pairs=args.pair)}")
+    print(f"report: {experiment.report(args.dirs, args.out, at=args.at, pairs=args.pair, cost_matched=args.cost_matched)}")
     return 0
 
 
@@ -215,6 +225,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--pair", type=_pair, action="append", default=[], metavar="CONDITION:REFERENCE",
                      help="also test CONDITION against REFERENCE seed by seed, besides every condition "
                           "against the first (repeatable), e.g. mass0.125:paper-mass0.125")
+    rep.add_argument("--cost-matched", type=_cost_matched, action="append", default=[],
+                     metavar="CONDITION@GENERATION:OTHER",
+                     help="voxel runs: CONDITION at GENERATION against OTHER at the generation of the same number "
+                          "of evaluations, seed by seed (repeatable), e.g. devo-evo@200:evo-devo")
     rep.set_defaults(func=cmd_report)
 
     replay = sub.add_parser("replay", help="film the best member of a run's generation")

@@ -484,19 +484,53 @@ def test_voxel_report(tmp_path, monkeypatch):
     assert "| evo | 6 | 16.50 [" in text                      # gen 20: 10 + 3 + 3.5 (median seed)
     assert "| devo-evo | 6 | 26.50 [" in text
     assert "0.0312" in text or "0.031" in text                 # 6 paired seeds, all higher: exact p = 1/32
-    assert "6/6" in text and "0/6" in text                     # devo-evo > 30 body lengths, evo below
-    assert (tmp_path / "champions.png").stat().st_size > 5_000
-    champions = pd.read_csv(tmp_path / "champions.csv")
-    assert len(champions) == 12 and champions.rolls.all()        # the last member rolls, and is the best
+    assert "| 6 / 0 / 0 |" in text and "| 0 / 6 / 0 |" in text  # evo shuffles (24-29), devo-evo rolls low (44-49)
+    # devo-evo's best first exceeds 30 at generation 28 - seed (22-27), after development (20): as adults
+    assert "| devo-evo | 6 | 0 | 6 | 0 | 0 | 6/6 | 24.5 |" in text and "| evo | 6 | 0 | 0 | 6 | 0 | 0/6 | — |" in text
+    for name in ("champions", "discovery"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 5_000
+    runs = pd.read_csv(tmp_path / "runs.csv")
+    assert len(runs) == 12 and runs.rolls.all()                  # the last member rolls, and is the best
+    assert runs[runs.condition == "devo-evo"].discovered.tolist() == [27, 26, 25, 24, 23, 22]
     assert "| evo | 6 | 26.50 [24.00, 29.00] | 6/6 | 6/6 | 1 |" in text
     # as of generation 20 (runs still going compare at one generation); runs not there yet are left out
     short = synthetic_run("devo-evo", 7, 12, fitness=lambda g, i: 1000.0)
     monkeypatch.setattr(analysis.voxel, "load_records", lambda *dirs, **kwargs: pd.concat([frame, short]))
     text = analysis.voxel_report(["evo", "devo-evo"], tmp_path / "at", at=20).read_text()
     assert "end (gen 20)" in text and "| evo | 6 | 16.50 [" in text and "| devo-evo | 6 | 26.50 [" in text
-    assert pd.read_csv(tmp_path / "at" / "champions.csv").generation.max() == 20
+    assert pd.read_csv(tmp_path / "at" / "runs.csv").last_generation.max() == 20
     with pytest.raises(ValueError, match="no run has reached generation 41"):
         analysis.voxel_report(["evo"], tmp_path / "none", at=41)
+
+
+def test_cost_matched_comparison_and_classes_on_known_answers(tmp_path, monkeypatch):
+    """"a" spends 6 evaluations a generation, "b" 3: a at 5 (30 evaluations) meets b at 10. a's
+    best there is 10 + seed, b's 10 + seed / 2: a ahead on all 6 pairs, exact Wilcoxon p = 2/64."""
+    frame = pd.concat([synthetic_run("a", s, 20, n=6, fitness=lambda g, i, s=s: 2.0 * g + s) for s in range(1, 7)]
+                      + [synthetic_run("b", s, 20, n=3, fitness=lambda g, i, s=s: g + 0.5 * s) for s in range(1, 7)],
+                      ignore_index=True)
+    evaluations = analysis.measures.cumulative_evaluations(frame)
+    assert analysis.measures.cost_matched_generation(evaluations, "a", 5, "b") == (30, 10, 30)
+    assert analysis.measures.cost_matched_generation(evaluations, "b", 9, "a") == (27, 5, 30)  # 24 and 30: a tie
+    with pytest.raises(ValueError, match="short of"):
+        analysis.measures.cost_matched_generation(evaluations, "a", 15, "b")
+    with pytest.raises(ValueError, match="no runs of condition 'c'"):
+        analysis.measures.cost_matched_generation(evaluations, "a", 5, "c")
+    best = analysis.population_best(frame)
+    row = analysis.voxel.cost_matched_table(frame, best, [("a", 5, "b")]).iloc[0]
+    assert (row.other_generation, row.pairs, row.higher, row["median"], row.other_median) == (10, 6, 6, 13.5, 11.75)
+    assert row.p == pytest.approx(2 / 64)
+    monkeypatch.setattr(analysis.voxel, "load_records", lambda *dirs, **kwargs: frame)
+    text = analysis.voxel_report(["a", "b"], tmp_path, cost_matched=[("a", 5, "b")]).read_text()
+    assert "| a (5, 30) | 13.50 | b (10, 30) | 11.75 | 6/6 | 0.0312 (" in text
+    assert pd.read_csv(tmp_path / "cost_matched.csv").other_generation.tolist() == [10]
+    # the paper's classes, and discovery during a condition's own development
+    assert analysis.measures.behaviour([-1, 30, 30.5, 65, 65.5]).tolist() == [
+        "shuffling", "shuffling", "low rolling", "low rolling", "high rolling"]
+    runs = analysis.measures.rolling_discovery(best[best.seed == 1], {"a": 16}).set_index("condition")
+    assert (runs.loc["a", "discovered"], runs.loc["a", "discovered_in"]) == (15, "development")   # 2 * 15 + 1
+    assert runs.loc["a", "best_end_of_development"] == 33 and runs.loc["a", "behaviour"] == "low rolling"  # 41
+    assert runs.loc["b", "discovered_in"] == "never" and np.isnan(runs.loc["b", "best_end_of_development"])
 
 
 def test_voxel_champions_and_first_rolling_generation():
@@ -537,9 +571,20 @@ def test_voxel_runs_get_the_voxel_report_and_replay_exactly(tmp_path, capsys):
     assert cli_main(["evolve", "--schedule", "adult", "--out", str(tmp_path / "evo")] + common) == 0
     assert cli_main(["evolve", "--schedule", "linear-mass:0.25@2", "--out", str(tmp_path / "devo-evo")] + common) == 0
     assert cli_main(["report", str(tmp_path / "evo"), str(tmp_path / "devo-evo"),
-                     "--out", str(tmp_path / "report")]) == 0
+                     "--out", str(tmp_path / "report"), "--cost-matched", "devo-evo@2:evo"]) == 0
     text = (tmp_path / "report" / "report.md").read_text()
     assert "end of development (gen 2)" in text and "| evo | 2 |" in text and "| devo-evo | 2 |" in text
+    assert "| devo-evo (2, 10) |" in text and "| evo (2, 10) |" in text     # 3 + 7 evaluations each
+    runs = pd.read_csv(tmp_path / "report" / "runs.csv").set_index("condition")
+    assert np.isnan(runs.loc["evo", "best_end_of_development"]).all()          # evo never develops
+    assert runs.loc["devo-evo", "best_end_of_development"].notna().all()
+    for bad in ("devo-evo:evo", "devo-evo@x:evo", "devo-evo@2"):
+        with pytest.raises(SystemExit):
+            cli_main(["report", str(tmp_path / "evo"), "--cost-matched", bad])
+    capsys.readouterr()
+    assert cli_main(["report", str(tmp_path / "evo"), str(tmp_path / "devo-evo"), "--out", str(tmp_path / "r2"),
+                     "--cost-matched", "devo-evo@4:evo", "--at", "3"]) == 2
+    assert "devo-evo's runs have not reached generation 4" in capsys.readouterr().err
     assert (tmp_path / "report" / "median_fitness.png").exists() and (tmp_path / "report" / "trajectories.svg").exists()
     # no motor noise: the film of the best member reproduces its recorded fitness
     assert cli_main(["replay", str(tmp_path / "devo-evo" / "seed_0001"), "--generation", "1",

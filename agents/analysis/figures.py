@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from agents.analysis.measures import (
-    FINAL_BEST, FINAL_WINDOW, ROLLING_BODY_LENGTHS, _conditions, _runs_of, ancestry, best_per_generation,
+    BEHAVIOURS, FINAL_BEST, FINAL_WINDOW, HIGH_ROLLING_BODY_LENGTHS, ROLLING_BODY_LENGTHS, _conditions, _runs_of, ancestry, best_per_generation,
     champion_mutation_distances, clipped_at_zero, final_fitness_curve, genealogy_fitness_correlation,
     lineage_table, rolling_mean,
 )
@@ -346,31 +346,64 @@ def figure_median_fitness(best, confidence: float = 0.95, resamples: int = 20_00
     return fig
 
 
-def figure_trajectories(best, threshold: float = ROLLING_BODY_LENGTHS, unit: str = "body lengths"):
+BEHAVIOUR_COLOURS = {"shuffling": "C0", "low rolling": "C1", "high rolling": "C3"}
+
+
+def figure_trajectories(best, unit: str = "body lengths"):
     """Every run's best fitness over generations (a :func:`population_best` table), one panel
-    per condition, coloured by where it ends: shuffling (below ``threshold``) or rolling (above);
-    negative fitness drawn as 0, as in Kriegman's plots."""
+    per condition, coloured by the paper's class it ends in (shuffling up to 30 body lengths,
+    low rolling to 65, high rolling above), with the counts per class on the right (Kriegman et
+    al.'s trajectories figure); negative fitness drawn as 0, as in his plots."""
+    from agents.analysis.measures import behaviour
+
     plt = _plt()
     best = clipped_at_zero(best)
     conditions = list(dict.fromkeys(best.condition))
-    fig, axes = plt.subplots(1, len(conditions), figsize=(4.2 * len(conditions), 3.6), sharey=True, squeeze=False)
+    fig, axes = plt.subplots(1, len(conditions), figsize=(4.6 * len(conditions), 3.6), sharey=True, squeeze=False)
     for ax, condition in zip(axes[0], conditions):
         group = best[best.condition == condition]
-        counts = {False: 0, True: 0}
+        counts = dict.fromkeys(BEHAVIOURS, 0)
         for _, run in group.groupby("seed"):
-            rolls = bool(run.best.iloc[-1] > threshold)
-            counts[rolls] += 1
-            ax.plot(run.generation, run.best, color="C3" if rolls else "C0", lw=0.8, alpha=0.7)
-        ax.axhline(threshold, color="0.5", ls="--", lw=0.8)
-        ax.set_title(f"{condition}: {counts[False]} shuffling, {counts[True]} rolling", fontsize=10)
+            kind = str(behaviour(run.best.iloc[-1]))
+            counts[kind] += 1
+            ax.plot(run.generation, run.best, color=BEHAVIOUR_COLOURS[kind], lw=0.8, alpha=0.7)
+        for threshold in (ROLLING_BODY_LENGTHS, HIGH_ROLLING_BODY_LENGTHS):
+            ax.axhline(threshold, color="0.5", ls="--", lw=0.8)
+        text = "\n".join(f"{counts[kind]} {kind}" for kind in reversed(BEHAVIOURS))
+        ax.text(1.02, 0.5, text, transform=ax.transAxes, fontsize=8, va="center")
+        ax.set_title(condition, fontsize=10)
         ax.set_xlabel("generation")
         ax.grid(alpha=0.3)
-    axes[0, 0].set_ylabel(f"best fitness ({unit}); blue < {threshold:g} < red")
+    axes[0, 0].set_ylabel(f"best fitness ({unit})")
     fig.tight_layout()
     return fig
 
 
-HIGH_ROLLING_BODY_LENGTHS = 65.0    # the paper's "high rolling" class
+def figure_discovery(runs):
+    """When the runs discover rolling (a :func:`~agents.analysis.measures.rolling_discovery`
+    table): per condition, the runs whose best first rolls during development, as adults, or
+    never, and how many of them roll at the end (Kriegman et al.'s starting-mass figure)."""
+    plt = _plt()
+    conditions = list(dict.fromkeys(runs.condition))
+    fig, ax = plt.subplots(figsize=(6.4, 0.8 + 0.55 * len(conditions)))
+    parts = (("development", "C3", "during development"), ("adulthood", "C1", "as adults"), ("never", "0.8", "never"))
+    for k, condition in enumerate(conditions):
+        g = runs[runs.condition == condition]
+        left = 0
+        for where, colour, label in parts:
+            n = int((g.discovered_in == where).sum())
+            ax.barh(k, n, left=left, color=colour, label=label if k == 0 else None)
+            if n:
+                ax.text(left + n / 2, k, str(n), ha="center", va="center", fontsize=8)
+            left += n
+        ax.text(left + 0.2, k, f"{int(g.rolls_at_end.sum())}/{len(g)} roll at the end", va="center", fontsize=8)
+    ax.set_yticks(range(len(conditions)), conditions)
+    ax.invert_yaxis()
+    ax.set_xlabel(f"runs: first generation whose best rolls (> {ROLLING_BODY_LENGTHS:g} body lengths)")
+    ax.set_xlim(0, max(runs.groupby("condition").size().max() * 1.45, 1))
+    ax.legend(fontsize=8, frameon=False, loc="lower right")
+    fig.tight_layout()
+    return fig
 
 
 def figure_champions(champions, unit: str = "body lengths"):

@@ -173,6 +173,78 @@ def genealogy_fitness_correlation(summary: pd.DataFrame) -> pd.DataFrame:
 # --- the voxel robot (Kriegman et al. 2018's conventions) -----------------------------
 
 ROLLING_BODY_LENGTHS = 30.0     # the paper's split of voxel gaits: shuffling below, rolling above
+HIGH_ROLLING_BODY_LENGTHS = 65.0    # and its "high rolling" class above this
+BEHAVIOURS = ("shuffling", "low rolling", "high rolling")
+
+
+def behaviour(fitness) -> np.ndarray:
+    """The paper's class of each fitness (body lengths): shuffling up to 30, low rolling up to
+    65, high rolling above (Kriegman et al. 2018's trajectories figure)."""
+    fitness = np.asarray(fitness, dtype=float)
+    return np.array(BEHAVIOURS)[(fitness > ROLLING_BODY_LENGTHS).astype(int)
+                                + (fitness > HIGH_ROLLING_BODY_LENGTHS).astype(int)]
+
+
+def cumulative_evaluations(frame) -> pd.DataFrame:
+    """Evaluations each run has spent by the end of each generation (records rows; the
+    evo-devo runs' re-evaluations on the adult robot after the run are not counted): columns
+    condition, seed, generation, evaluations."""
+    counts = frame.groupby(["condition", "seed", "generation"], sort=False).size().rename("evaluations")
+    counts = counts.reset_index().sort_values(["condition", "seed", "generation"], kind="stable")
+    counts["evaluations"] = counts.groupby(["condition", "seed"]).evaluations.cumsum()
+    return counts.reset_index(drop=True)
+
+
+def cost_matched_generation(evaluations: pd.DataFrame, condition, generation: int, other) -> tuple[int, int, int]:
+    """The generation at which ``other``'s runs have spent as many evaluations as ``condition``'s
+    by ``generation`` (the nearest; a tie goes to the later), as ``(evaluations of condition,
+    other's generation, its evaluations)`` (medians over runs; a :func:`cumulative_evaluations` table).
+
+    :raises ValueError: if a condition is missing, ``condition`` has not reached ``generation``
+        or ``other``'s runs stop short of that cost."""
+    def median(c):
+        table = evaluations[evaluations.condition == c]
+        if table.empty:
+            raise ValueError(f"no runs of condition {c!r} (there are {', '.join(map(str, _conditions(evaluations)))})")
+        return table.groupby("generation").evaluations.median()
+
+    mine, theirs = median(condition), median(other)
+    if generation not in mine.index:
+        raise ValueError(f"{condition}'s runs have not reached generation {generation} (last {mine.index.max()})")
+    cost = float(mine.loc[generation])
+    if theirs.max() < cost:
+        raise ValueError(f"{other}'s runs spend {theirs.max():.0f} evaluations by generation {theirs.index.max()}, "
+                         f"short of {condition}'s {cost:.0f} at generation {generation}")
+    gap = (theirs - cost).abs().to_numpy()
+    k = len(gap) - 1 - int(np.argmin(gap[::-1]))            # the nearest, the later of a tie
+    return int(cost), int(theirs.index[k]), int(theirs.iloc[k])
+
+
+def rolling_discovery(best: pd.DataFrame, development_end=None) -> pd.DataFrame:
+    """One row per run of a :func:`population_best` table: ``best`` at its last generation and
+    its ``behaviour``, ``discovered`` (the first generation the population's best rolls, above
+    :data:`ROLLING_BODY_LENGTHS`; NaN: never), ``discovered_in`` ("development" up to the
+    condition's last generation of development, "adulthood" after, "never"), ``rolls_at_end`` and
+    ``lost`` (discovered, not rolling at the end), and the best at the end of development
+    (``best_end_of_development``; NaN for a condition that does not develop).
+
+    :param development_end: the last generation of development, one for all conditions or a
+        dict condition -> generation (0 or absent: adult throughout)."""
+    rows = []
+    for (condition, seed), run in best.groupby(["condition", "seed"], sort=False):
+        run = run.sort_values("generation")
+        end = development_end.get(condition, 0) if isinstance(development_end, dict) else development_end
+        rolling = run.generation[run.best.to_numpy() > ROLLING_BODY_LENGTHS]
+        first = float(rolling.min()) if len(rolling) else float("nan")
+        final = float(run.best.iloc[-1])
+        where = "never" if np.isnan(first) else "development" if end and first <= end else "adulthood"
+        upto = run[run.generation <= end] if end else run.iloc[:0]
+        rows.append({"condition": condition, "seed": int(seed), "last_generation": int(run.generation.iloc[-1]),
+                     "best": final, "behaviour": str(behaviour(final)), "discovered": first, "discovered_in": where,
+                     "rolls_at_end": final > ROLLING_BODY_LENGTHS,
+                     "lost": bool(not np.isnan(first) and final <= ROLLING_BODY_LENGTHS),
+                     "best_end_of_development": float(upto.best.iloc[-1]) if len(upto) else float("nan")})
+    return pd.DataFrame(rows)
 
 
 def reevaluated(run: pd.DataFrame) -> pd.Series:

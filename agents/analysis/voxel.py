@@ -12,13 +12,17 @@ from pathlib import Path
 
 import pandas as pd
 
-from agents.analysis.figures import _save, figure_champions, figure_median_fitness, figure_trajectories
-from agents.analysis.measures import (ROLLING_BODY_LENGTHS, _conditions, clipped_at_zero, population_best,
-                                      reevaluated)
-from agents.analysis.statistics import bootstrap_median_ci, paired_by_seed
+import numpy as np
+
+from agents.analysis.figures import (_save, figure_champions, figure_discovery, figure_median_fitness,
+                                     figure_trajectories)
+from agents.analysis.measures import (BEHAVIOURS, HIGH_ROLLING_BODY_LENGTHS, ROLLING_BODY_LENGTHS, _conditions,
+                                      clipped_at_zero, cost_matched_generation, cumulative_evaluations,
+                                      population_best, reevaluated, rolling_discovery)
+from agents.analysis.statistics import bootstrap_median_ci, holm, paired_by_seed, paired_test
 from agents.records import load_records
 
-VOXEL_FIGURES = ("median_fitness", "trajectories", "champions")
+VOXEL_FIGURES = ("median_fitness", "trajectories", "champions", "discovery")
 ROLLING_TURNS = 2.0         # a gait that turns the body over at least twice rolls (the env's ``rolled``)
 
 
@@ -32,12 +36,17 @@ class VoxelTables:
         before the last generation) and the end.
     :ivar table: one row per condition and moment: ``condition, moment, generation, runs,
         median, low, high`` (the median's 95 % bootstrapped CI), ``pairs`` (seeds in common with
-        the reference) and ``p`` (their paired Wilcoxon test; NaN for the reference).
-    :ivar rolling: per condition (index): ``runs`` and ``rolling`` (runs above
-        :data:`ROLLING_BODY_LENGTHS` at the end).
+        the reference) and ``p`` (their paired Wilcoxon test; NaN for the reference), ``p_holm``.
     :ivar short: ``(condition, seed) -> last generation`` of the runs that stopped early.
-    :ivar champions: :func:`voxel_champions` (``champions.csv``): every run's champion, its
-        turns, and when the run first evaluated a rolling member.
+    :ivar champions: :func:`voxel_champions`: every run's champion, its turns, and when the run
+        first evaluated a rolling member.
+    :ivar runs: one row per run (``runs.csv``): :func:`~agents.analysis.measures.rolling_discovery`
+        (its class at the end, when its best first rolled) beside its champion.
+    :ivar classes: per condition (index), the runs of each class at the end (:data:`BEHAVIOURS`).
+    :ivar cost_matched: one row per comparison at equal cost: ``condition, generation,
+        evaluations, other, other_generation, other_evaluations, pairs, median, other_median,
+        higher`` (pairs where ``condition`` is ahead) and ``p`` (paired Wilcoxon) (``cost_matched.csv``).
+    Both tables' ``p_holm`` are Holm-adjusted over every test of the report together.
     """
 
     signed: pd.DataFrame
@@ -48,9 +57,11 @@ class VoxelTables:
     development_end: int | None
     moments: list
     table: pd.DataFrame
-    rolling: pd.DataFrame
     short: pd.Series
     champions: pd.DataFrame
+    runs: pd.DataFrame
+    classes: pd.DataFrame
+    cost_matched: pd.DataFrame
 
 
 def population_best_at(best: pd.DataFrame, generation: int) -> pd.DataFrame:
@@ -60,11 +71,38 @@ def population_best_at(best: pd.DataFrame, generation: int) -> pd.DataFrame:
     return upto.groupby(["condition", "seed"]).best.last().reset_index()
 
 
-def voxel_tables(frame, development_end=None, reference=None) -> VoxelTables:
+def cost_matched_table(frame, best, comparisons) -> pd.DataFrame:
+    """Each ``(condition, generation, other)`` of ``comparisons``: ``condition``'s population best
+    at ``generation`` against ``other``'s at the generation of equal cost (evaluations spent,
+    :func:`~agents.analysis.measures.cost_matched_generation`), paired by seed (Wilcoxon
+    signed-rank: the seed fixes the first population, and the classes make the values far from
+    normal)."""
+    evaluations = cumulative_evaluations(frame)
+    rows = []
+    for condition, generation, other in comparisons:
+        cost, other_generation, other_cost = cost_matched_generation(evaluations, condition, int(generation), other)
+        a = population_best_at(best, int(generation))
+        b = population_best_at(best, other_generation)
+        mine = a[a.condition == condition].set_index("seed").best
+        theirs = b[b.condition == other].set_index("seed").best
+        seeds = mine.index.intersection(theirs.index)
+        test = paired_test(theirs.loc[seeds].to_numpy(), mine.loc[seeds].to_numpy())
+        rows.append({"condition": condition, "generation": int(generation), "evaluations": cost, "other": other,
+                     "other_generation": other_generation, "other_evaluations": other_cost, "pairs": len(seeds),
+                     "median": float(mine.loc[seeds].median()), "other_median": float(theirs.loc[seeds].median()),
+                     "higher": test["higher"], "p": test["wilcoxon_p"]})
+    return pd.DataFrame(rows, columns=["condition", "generation", "evaluations", "other", "other_generation",
+                                       "other_evaluations", "pairs", "median", "other_median", "higher", "p"])
+
+
+def voxel_tables(frame, development_end=None, reference=None, development=None, cost_matched=()) -> VoxelTables:
     """Every number of the voxel report, from the records ``frame`` (see :class:`VoxelTables`).
 
     :param development_end: the generation development ends (a column of the table if before the end).
     :param reference: the condition every other is tested against (default: the first).
+    :param development: condition -> its last generation of development (default: ``development_end``
+        for every condition), for when each run first rolls.
+    :param cost_matched: ``(condition, generation, other)`` comparisons at equal cost.
     """
     signed = population_best(frame)
     best = clipped_at_zero(signed)                      # Kriegman's plot_main.py; the csv keeps the sign
@@ -85,12 +123,20 @@ def voxel_tables(frame, development_end=None, reference=None) -> VoxelTables:
                 {"n": runs, "wilcoxon_p": float("nan")}
             rows.append({"condition": c, "moment": name, "generation": g, "runs": runs, "median": median,
                          "low": low, "high": high, "pairs": test["n"], "p": test["wilcoxon_p"]})
-    at_end = population_best_at(best, last).groupby("condition", sort=False).best
-    rolling = pd.DataFrame({"runs": at_end.size(),
-                            "rolling": at_end.apply(lambda b: int((b > ROLLING_BODY_LENGTHS).sum()))})
     short = best.groupby(["condition", "seed"]).generation.max()
-    return VoxelTables(signed, best, conditions, reference, last, development_end, moments, pd.DataFrame(rows),
-                       rolling, short[short < last], voxel_champions(frame))
+    champions = voxel_champions(frame)
+    discovery = rolling_discovery(best, development if development is not None else development_end)
+    runs = discovery.merge(champions.rename(columns={"fitness": "champion_fitness", "generation": "champion_of"})
+                           .drop(columns="champion_of"), on=["condition", "seed"])
+    classes = (runs.groupby("condition", sort=False).behaviour.value_counts().unstack(fill_value=0)
+               .reindex(index=conditions, columns=list(BEHAVIOURS), fill_value=0))
+    table = pd.DataFrame(rows)
+    matched = cost_matched_table(frame, best, cost_matched)
+    # Holm over every test of the report (the table's and the cost-matched ones): NaN, no test
+    adjusted = holm(np.concatenate([table.p.to_numpy(float), matched.p.to_numpy(float)]))
+    table["p_holm"], matched["p_holm"] = adjusted[:len(table)], adjusted[len(table):]
+    return VoxelTables(signed, best, conditions, reference, last, development_end, moments, table,
+                       short[short < last], champions, runs, classes, matched)
 
 
 def voxel_champions(frame) -> pd.DataFrame:
@@ -116,30 +162,63 @@ def voxel_champions(frame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _p_cell(p, p_holm, pairs=2) -> str:
+    """A test's p and its Holm-adjusted p; a dash where no test was made (every pair equal)."""
+    return "—" if pairs < 2 or not np.isfinite(p) else f"{p:.3g} ({p_holm:.3g})"
+
+
 def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
     """The markdown of ``report.md`` from :func:`voxel_tables`."""
     t = tables
     lines = [f"# Voxel robots: {', '.join(t.conditions)}", "",
              f"Best fitness in the population (body lengths), median over runs with its 95 % percentile-bootstrap "
              f"CI (20 000 resamples); p: paired Wilcoxon signed-rank test of `{t.reference}` against each condition "
-             f"on common seeds; rolling: runs above {ROLLING_BODY_LENGTHS:g} body lengths at the end. "
-             f"Negative fitness counts as 0, as in Kriegman et al.'s plots (`population_best.csv` keeps "
-             f"the signed values).", "",
-             "| condition | runs | " + " | ".join(f"{name} (gen {g}): median [95 % CI] | p" for name, g in t.moments)
-             + " | rolling |",
+             f"on common seeds (a seed fixes the first population; the values are far from normal, in classes), "
+             f"in brackets Holm-adjusted over every test of this report; classes at the end: shuffling up to "
+             f"{ROLLING_BODY_LENGTHS:g} body lengths, low rolling to {HIGH_ROLLING_BODY_LENGTHS:g}, high rolling "
+             f"above (the paper's). Negative fitness counts as 0, as in Kriegman et al.'s plots "
+             f"(`population_best.csv` keeps the signed values).", "",
+             "| condition | runs | " + " | ".join(f"{name} (gen {g}): median [95 % CI] | p (Holm)"
+                                                  for name, g in t.moments)
+             + " | shuffling / low / high rolling |",
              "|---|---|" + "---|---|" * len(t.moments) + "---|"]
     for c in t.conditions:
         cells = []
         for row in t.table[t.table.condition == c].itertuples():
-            p = "—" if c == t.reference or row.pairs < 2 else f"{row.p:.3g}"      # "nan": every pair equal
+            p = "—" if c == t.reference else _p_cell(row.p, row.p_holm, row.pairs)
             cells.append(f"{row.median:.2f} [{row.low:.2f}, {row.high:.2f}] | {p}")
-        runs, rolling = t.rolling.loc[c, "runs"], t.rolling.loc[c, "rolling"]
-        lines.append(f"| {c} | {runs} | " + " | ".join(cells) + f" | {rolling}/{runs} |")
+        counts = " / ".join(str(int(t.classes.loc[c, k])) for k in BEHAVIOURS)
+        lines.append(f"| {c} | {int(t.classes.loc[c].sum())} | " + " | ".join(cells) + f" | {counts} |")
+    if len(t.cost_matched):
+        lines += ["", "## At equal cost", "",
+                  "A condition at a generation against another at the generation by which its runs have spent as "
+                  "many evaluations (records rows, median over runs; the paper's devo-evo at 2000 against evo-devo "
+                  "at 4000): population best, median over the paired seeds; ahead: pairs where the first is "
+                  "higher; p: paired Wilcoxon signed-rank (Holm-adjusted).", "",
+                  "| condition (gen, evaluations) | median | against (gen, evaluations) | median | ahead | p (Holm) |",
+                  "|---|---|---|---|---|---|"]
+        for r in t.cost_matched.itertuples():
+            lines.append(f"| {r.condition} ({r.generation}, {r.evaluations}) | {r.median:.2f} | {r.other} "
+                         f"({r.other_generation}, {r.other_evaluations}) | {r.other_median:.2f} | "
+                         f"{r.higher}/{r.pairs} | {_p_cell(r.p, r.p_holm, r.pairs)} |")
+    runs = t.runs
+    lines += ["", "## When runs discover rolling", "",
+              f"A run discovers rolling at the first generation whose population best exceeds "
+              f"{ROLLING_BODY_LENGTHS:g} body lengths: during its condition's development, as an adult, or never; "
+              f"lost: discovered, not rolling at the end (`runs.csv` has every run).", "",
+              "| condition | runs | during development | as adults | never | lost | rolling at the end | "
+              "discovery: median generation |", "|---|---|---|---|---|---|---|---|"]
+    for c in t.conditions:
+        g = runs[runs.condition == c]
+        n = {where: int((g.discovered_in == where).sum()) for where in ("development", "adulthood", "never")}
+        first = g.discovered.dropna()
+        lines.append(f"| {c} | {len(g)} | {n['development']} | {n['adulthood']} | {n['never']} | {int(g.lost.sum())} | "
+                     f"{int(g.rolls_at_end.sum())}/{len(g)} | " + (f"{first.median():g}" if len(first) else "—") + " |")
     ch = t.champions
     lines += ["", "## Champions and rolling", "",
               f"Each run's champion (its fittest evaluation): distance in body lengths and turns of the body "
               f"(rolling: at least {ROLLING_TURNS:g} turns, whatever the distance); runs that evaluated a rolling "
-              f"member at all, and the generation they first did (`champions.csv` has every run).", "",
+              f"member at all, and the generation they first did (`runs.csv`).", "",
               "| condition | runs | champion distance: median [min, max] | champions rolling | runs with a rolling "
               "member | first rolling member: median generation |", "|---|---|---|---|---|---|"]
     for c in t.conditions:
@@ -155,12 +234,15 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
     return "\n".join(lines)
 
 
-def voxel_report(condition_dirs, out, development_end=None, reference=None, at=None) -> Path:
+def voxel_report(condition_dirs, out, development_end=None, reference=None, at=None, development=None,
+                 cost_matched=()) -> Path:
     """The voxel experiment's figures (PNG and SVG) and ``report.md``: per condition the
     median best fitness at the end of development and at the end, with 95 % bootstrapped
-    CIs, rolling runs, paired Wilcoxon tests against ``reference`` (default: the first), and
-    every run's champion with its turns (``champions.csv``); ``at``: as of that generation, the
-    runs that have reached it.
+    CIs, the paper's classes, paired Wilcoxon tests against ``reference`` (default: the first),
+    comparisons at equal cost (``cost_matched``: ``(condition, generation, other)``), when each
+    run first rolls (``development``: condition -> its last generation of development), and
+    every run's champion with its turns (``runs.csv``); ``at``: as of that generation, the runs
+    that have reached it.  Holm adjusts every test of the report together.
     Negative fitness counts as 0 in the figures and the table, as in Kriegman's plots."""
     out = Path(out)
     frame = load_records(*condition_dirs)
@@ -169,13 +251,16 @@ def voxel_report(condition_dirs, out, development_end=None, reference=None, at=N
         frame = frame[reached & (frame.generation <= at)]
         if frame.empty:
             raise ValueError(f"no run has reached generation {at}")
-    tables = voxel_tables(frame, development_end, reference)
+    tables = voxel_tables(frame, development_end, reference, development, cost_matched)
     figures = {"median_fitness": figure_median_fitness(tables.best, development_end=development_end),
                "trajectories": figure_trajectories(tables.best),
-               "champions": figure_champions(tables.champions)}
+               "champions": figure_champions(tables.champions),
+               "discovery": figure_discovery(tables.runs)}
     for name, fig in figures.items():
         _save(fig, out, name)
     (out / "report.md").write_text(render_voxel_report(tables, figures))
     tables.signed.to_csv(out / "population_best.csv", index=False)
-    tables.champions.to_csv(out / "champions.csv", index=False)
+    tables.runs.to_csv(out / "runs.csv", index=False)
+    if len(tables.cost_matched):
+        tables.cost_matched.to_csv(out / "cost_matched.csv", index=False)
     return out / "report.md"
