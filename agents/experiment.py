@@ -132,7 +132,7 @@ def condition_tasks(out, schedule, generations, seeds, population=None, optimize
 
 EXPERIMENT_SETTINGS = {"out", "generations", "seeds", "population", "optimizer", "optimizer_kwargs",
                        "checkpoint_every", "episode_time", "env", "encoding", "model", "solver", "conditions"}
-CONDITION_SETTINGS = {"schedule", "solver", "optimizer_kwargs"}
+CONDITION_SETTINGS = {"schedule", "solver", "optimizer_kwargs", "encoding"}
 
 
 def load_experiment(path) -> dict:
@@ -171,22 +171,24 @@ def experiment_tasks(spec: dict, out=None):
     tasks, dirs = [], []
     for name, condition in spec["conditions"].items():
         # a condition is a schedule string, or a table {schedule = "...", solver = "paper",
-        # optimizer_kwargs = {reevaluate = true}} (its optimizer_kwargs update the file's)
-        schedule, solver = condition, spec.get("solver")
+        # encoding = "evo-devo", optimizer_kwargs = {reevaluate = true}} (its optimizer_kwargs
+        # update the file's, its solver and encoding replace them)
+        schedule, solver, encoding = condition, spec.get("solver"), spec.get("encoding")
         optimizer_kwargs = dict(_table(spec.get("optimizer_kwargs", {}), "optimizer_kwargs"))
         if isinstance(condition, dict):
             unknown = set(condition) - CONDITION_SETTINGS
             if "schedule" not in condition or unknown:
-                raise ValueError(f"condition {name!r}: a table takes 'schedule' and optionally 'solver' and "
-                                 f"'optimizer_kwargs', got {sorted(condition)}")
+                raise ValueError(f"condition {name!r}: a table takes 'schedule' and optionally 'solver', "
+                                 f"'encoding' and 'optimizer_kwargs', got {sorted(condition)}")
             schedule, solver = condition["schedule"], condition.get("solver", solver)
+            encoding = condition.get("encoding", encoding)
             optimizer_kwargs.update(_table(condition.get("optimizer_kwargs", {}), f"condition {name!r}'s "
                                                                                   f"optimizer_kwargs"))
         tasks += condition_tasks(out / name, schedule, int(spec["generations"]), seeds, spec.get("population"),
                                  spec.get("optimizer", "mu-lambda"), int(spec.get("checkpoint_every", 50)), name,
                                  optimizer_kwargs=optimizer_kwargs or None,
                                  episode_time=spec.get("episode_time"), env_id=spec.get("env", DEFAULT_ENV),
-                                 encoding=spec.get("encoding"), solver=solver, model=spec.get("model"))
+                                 encoding=encoding, solver=solver, model=spec.get("model"))
         dirs.append(out / name)
     # seed by seed (conditions in file order within a seed): an experiment stopped part-way
     # holds complete paired seeds rather than all of one condition and none of the other
