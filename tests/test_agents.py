@@ -653,6 +653,11 @@ def test_experiment_files_pass_optimizer_arguments(tmp_path):
                 "conditions": {"evo": "adult", "devo-evo": "linear-mass:0.25@2", "evo-devo": "evo-devo:0.5"}}
     resolved = {c.condition: c.optimizer_kwargs["reevaluate"] for c, _ in experiment_tasks(spec_dev)[0]}
     assert resolved == {"evo": 0, "devo-evo": 2, "evo-devo": 0}
+    # a condition's own encoding (Kriegman's evo-devo genotype beside evo in one file)
+    spec_enc = {**spec, "encoding": "evo", "conditions": {"evo": "adult",
+                                                          "evo-devo": {"schedule": "adult", "encoding": "evo-devo"}}}
+    encodings = {c.condition: c.env_kwargs["encoding"] for c, _ in experiment_tasks(spec_enc)[0]}
+    assert encodings == {"evo": "evo", "evo-devo": "evo-devo"}
     for bad, message in (({"optimizer_kwargs": 3}, "is a table"), ({"optimizer_kwargs": {"bogus": 1}}, "bogus"),
                          ({"optimizer_kwargs": {"mu": "development"}, "optimizer": "mu-lambda",
                            "population": None}, "development length only"),
