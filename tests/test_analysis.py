@@ -595,18 +595,34 @@ def test_voxel_runs_get_the_voxel_report_and_replay_exactly(tmp_path, capsys):
     assert (tmp_path / "best.gif").stat().st_size > 10_000
 
 
-def test_the_voxel_reproduction_example_runs_end_to_end(tmp_path):
-    import subprocess
-    import sys
+def test_the_3d_experiment_file_runs_end_to_end(tmp_path):
+    """examples/voxel_paper.toml (issue 27) as a user runs it, shrunk to 1 seed x 3 generations of
+    3 survivors and 2 generations of development: evolve, then the report at equal cost."""
+    import re
 
-    script = Path(__file__).resolve().parents[1] / "examples" / "reproduce_voxel.py"
-    subprocess.run([sys.executable, str(script), "--seeds", "1-2", "--generations", "2", "--start-mass", "0.1",
-                    "--runs", str(tmp_path / "runs"), "--report", str(tmp_path / "report")],
-                   check=True, capture_output=True)
-    text = (tmp_path / "report" / "report.md").read_text()
-    for condition in ("evo", "evo-devo", "devo-evo-0.1"):
-        assert f"| {condition} | 2 |" in text
-    assert "test of `devo-evo-0.1` against" in text
+    from agents.experiment import experiment_tasks, load_experiment
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "voxel_paper.toml"
+    tasks, dirs, _ = experiment_tasks(load_experiment(path), tmp_path)
+    assert len(tasks) == 100 and [d.name for d in dirs] == ["devo-evo", "evo", "evo-devo", "devo-evo-0.1",
+                                                             "devo-evo-0.5"]
+    configs = {c.condition: c for c, _ in tasks}
+    assert {n: c.optimizer_kwargs["reevaluate"] for n, c in configs.items()} == {
+        "devo-evo": 120, "evo": 0, "evo-devo": 0, "devo-evo-0.1": 120, "devo-evo-0.5": 120}
+    assert configs["evo-devo"].env_kwargs == {"encoding": "evo-devo", "model": "voxelyze"}
+    text = path.read_text().replace('"1-20"', '"1"').replace('"30"', '"3"').replace("@120", "@2")
+    text = re.sub(r"(?m)^generations = 600$", "generations = 3", text)
+    small = tmp_path / "small.toml"
+    small.write_text(text.replace('"runs/voxel-paper"', repr(str(tmp_path / "runs")).replace("'", '"')))
+    assert cli_main(["evolve", "--config", str(small), "--quiet"]) == 0
+    frame = load_records(tmp_path / "runs" / "devo-evo")
+    assert frame.groupby("generation").size().tolist() == [3, 7, 4]        # re-evaluated while it develops
+    assert cli_main(["report", str(tmp_path / "runs"), "--out", str(tmp_path / "report"),
+                     "--cost-matched", "devo-evo@2:evo-devo"]) == 0
+    report = (tmp_path / "report" / "report.md").read_text()
+    assert "| devo-evo (2, 10) |" in report and "| evo-devo (3, 11) |" in report   # 3+7 against 3+4+4
+    for condition in ("evo", "evo-devo", "devo-evo-0.1", "devo-evo-0.5"):
+        assert f"| {condition} | 1 |" in report
 
 
 def test_obrien_fleming_boundaries_are_the_published_ones():
