@@ -149,6 +149,7 @@ class AFPO(Optimizer):
         # the survivors (None before the first tell)
         self.genotypes = self.rates = self.ages = self.ids = self.parents = self.fitness = None
         self._pool = None            # the last ask's pool and its number of survivors
+        self._reevaluated = True     # whether the last ask evaluated its survivors again
 
     @classmethod
     def parse_population(cls, text) -> dict:
