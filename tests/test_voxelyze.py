@@ -326,21 +326,6 @@ def test_padded_batches_give_each_lane_its_own_result():
     assert together["distance"].shape == (5,)
 
 
-def test_blocks_of_lanes_give_the_same_bits_as_one_batch(monkeypatch):
-    """run_evo_gaits splits large batches into blocks of LANE_BLOCK lanes, with one step for all:
-    6 lanes of two masses in blocks of 4 and 2 give exactly the results of one batch of 6."""
-    _, sizes, phases = _random_gaits(6, 6)
-    params = [vz.VoxelyzeParams()] * 4 + [vz.VoxelyzeParams(mass_factor=0.5)] * 2
-    monkeypatch.setattr(vz, "LANE_BLOCK", 64)
-    whole = vz.run_evo_gaits(sizes, phases, params=params)
-    monkeypatch.setattr(vz, "LANE_BLOCK", 4)
-    blocks = vz.run_evo_gaits(sizes, phases, params=params)
-    assert blocks["dt"] == whole["dt"] == vz.VoxelyzeParams(mass_factor=0.5).dt()
-    for key in ("distance", "revolutions", "rolled", "finite"):
-        assert np.array_equal(blocks[key], whole[key]), key
-    assert np.abs(whole["distance"]).max() > 0.01                # the gaits moved
-
-
 def test_a_light_robot_rolls_as_in_voxelyze():
     """The behaviour the paper's 3D story rests on: at 10 % of the adult mass a random gait
     (numpy seed 2, the second drawn) rolls 9.7 turns forward.  The real Voxelyze, fed the VXA

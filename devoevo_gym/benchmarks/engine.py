@@ -91,21 +91,13 @@ def voxel(batch: int = 30, repeats: int = 3, seed: int = 0, solver=DEFAULT_SOLVE
     return {"s_per_eval": seconds / batch, "voxel_steps_per_s": EPISODE_STEPS * int(np.prod(vx.LATTICE)) * batch / seconds}
 
 
-def voxelyze(batch: int = 31, repeats: int = 1, seed: int = 0, mass: float = 1.0, lane_block=None) -> dict:
+def voxelyze(batch: int = 31, repeats: int = 1, seed: int = 0, mass: float = 1.0) -> dict:
     """CPU seconds per 10.5 s evaluation of the voxel robot's ``model="voxelyze"`` (the port of
-    Voxelyze: explicit steps at DtFrac 0.35, 42 149 of them at adult mass), median of repeats.
-
-    :param lane_block: simulate in blocks of this many lanes (default the port's LANE_BLOCK)."""
-    from devoevo_gym.physics import voxelyze as vz
+    Voxelyze: explicit steps at DtFrac 0.35, 42 149 of them at adult mass), median of repeats."""
     from devoevo_gym.robots import voxel as vx
 
     genes = vx.decode(np.random.default_rng(seed).random((batch, vx.n_genes("evo"))))
-    default_block = vz.LANE_BLOCK
-    vz.LANE_BLOCK = lane_block or default_block
-    try:
-        seconds = _median_cpu(lambda: vx.run_voxelyze_gaits([Morphology(mass=mass)] * batch, genes), repeats)
-    finally:
-        vz.LANE_BLOCK = default_block
+    seconds = _median_cpu(lambda: vx.run_voxelyze_gaits([Morphology(mass=mass)] * batch, genes), repeats)
     return {"s_per_eval": seconds / batch}
 
 
@@ -164,13 +156,6 @@ def main(argv=None):
             label = "voxel robot, model=voxelyze, batch 31" + ("" if mass == 1 else f", mass {mass:g}")
             print(f"{label:44s} {v['s_per_eval'] * 1e3:12.2f} {1 / v['s_per_eval']:13.1f} {'':13s} "
                   f"{v['s_per_eval'] / reference:13.2f}x")
-        # a cohort of 8 AFPO runs is one batch of 248 lanes; simulated in blocks of 32 it stays in cache
-        whole, blocks = voxelyze(248, lane_block=248), voxelyze(248)
-        print(f"{'voxelyze, batch 248 (8 runs), one block':44s} {whole['s_per_eval'] * 1e3:12.2f} "
-              f"{1 / whole['s_per_eval']:13.1f} {'':13s} {whole['s_per_eval'] / reference:13.2f}x")
-        print(f"{'voxelyze, batch 248, blocks of 32 lanes':44s} {blocks['s_per_eval'] * 1e3:12.2f} "
-              f"{1 / blocks['s_per_eval']:13.1f} {'':13s} {blocks['s_per_eval'] / reference:13.2f}x   "
-              f"{whole['s_per_eval'] / blocks['s_per_eval']:.2f}x faster than one block")
 
     if not args.no_peers:
         from devoevo_gym.benchmarks import peers

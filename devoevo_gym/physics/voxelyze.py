@@ -900,7 +900,6 @@ KRIEGMAN_SHAPE = (4, 4, 3)           # his (X lateral, Y forward, Z up)
 SETTLE_TIME = 0.5                     # InitCmTime
 EPISODE_TIME = 10.5                   # StopConditionValue
 BODY_LENGTH_VOXELS = 4                # plot_main.py: finalDistY / 4
-LANE_BLOCK = 32                       # run_evo_gaits simulates large batches in blocks of this many lanes
 
 
 def kriegman_cells(shape=KRIEGMAN_SHAPE) -> np.ndarray:
@@ -945,22 +944,6 @@ def run_evo_gaits(sizes, phases, final_sizes=None, final_phases=None, params=Non
     evo_devo = final_sizes is not None or final_phases is not None
     if isinstance(params, VoxelyzeParams):
         params = [params] * B
-    if dt is None:                           # one step for all blocks, as for one batch
-        dt = float(min(p.dt() for p in params))
-    if on_frame is None and B > LANE_BLOCK:
-        # a large batch in blocks of LANE_BLOCK lanes: one block's state stays in cache (lanes are
-        # independent, so the results are the same bits); a block of 32 is 1.35x faster a lane
-        # than one of 256 (docs/voxelyze.md section 11)
-        def block(x, lanes):
-            return None if x is None else np.broadcast_to(np.asarray(x, dtype=np.float64), sizes.shape)[:, lanes]
-
-        parts = [run_evo_gaits(sizes[:, k:k + LANE_BLOCK], block(phases, slice(k, k + LANE_BLOCK)),
-                               block(final_sizes, slice(k, k + LANE_BLOCK)),
-                               block(final_phases, slice(k, k + LANE_BLOCK)), params[k:k + LANE_BLOCK], dt,
-                               turn_every) for k in range(0, B, LANE_BLOCK)]
-        out = {k: np.concatenate([p[k] for p in parts]) for k in ("fitness", "distance", "revolutions", "rolled",
-                                                                  "finite")}
-        return {**out, "steps": parts[0]["steps"], "dt": parts[0]["dt"]}
     if evo_devo:
         params = [replace(p, growth_start=SETTLE_TIME, growth_time=EPISODE_TIME - SETTLE_TIME) for p in params]
     # pad the batch to whole registers with copies of the first lane (lanes are independent),
