@@ -97,7 +97,8 @@ def cmd_plot(args) -> int:
 
 
 def cmd_report(args) -> int:
-    print(f"report: {experiment.report(args.dirs, args.out, at=args.at, pairs=args.pair, cost_matched=args.cost_matched)}")
+    path = experiment.report(args.dirs, args.out, at=args.at, pairs=args.pair, cost_matched=args.cost_matched)
+    print(f"report: {path}")
     return 0
 
 

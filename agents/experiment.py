@@ -265,7 +265,8 @@ def report(paths, out, at: int | None = None, pairs=(), cost_matched=()) -> Path
         # Kriegman et al.'s conventions: medians, bootstrapped CIs, shuffling/rolling split
         if pairs:
             raise ValueError("--pair applies to starfish reports")
-        development = {d.name: max(parse_schedule(c["schedule"]).length for c in _run_configs([d])) for d in dirs}
+        development = {d.name: max((parse_schedule(c["schedule"]).length for c in _run_configs([d])), default=0)
+                       for d in dirs}
         return analysis.voxel_report(dirs, out, development_end=max(development.values()) or None, at=at,
                                      development=development, cost_matched=cost_matched)
     if cost_matched:
