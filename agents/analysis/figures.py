@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 
 from agents.analysis.measures import (
-    BEHAVIOURS, FINAL_BEST, FINAL_WINDOW, HIGH_ROLLING_BODY_LENGTHS, ROLLING_BODY_LENGTHS, _conditions, _runs_of, ancestry, best_per_generation,
-    champion_mutation_distances, clipped_at_zero, final_fitness_curve, genealogy_fitness_correlation,
-    lineage_table, rolling_mean,
+    BEHAVIOURS, FINAL_BEST, FINAL_WINDOW, HIGH_ROLLING_BODY_LENGTHS, ROLLING_BODY_LENGTHS, _conditions, _runs_of,
+    ancestry, best_per_generation, behaviour, champion_mutation_distances, clipped_at_zero, final_fitness_curve,
+    genealogy_fitness_correlation, lineage_table, rolling_mean,
 )
 from agents.analysis.statistics import (
     bootstrap_ci, bootstrap_mean_band, bootstrap_median_ci, mean_with_ci, paired_by_seed, pca, stars,
@@ -354,8 +354,6 @@ def figure_trajectories(best, unit: str = "body lengths"):
     per condition, coloured by the paper's class it ends in (shuffling up to 30 body lengths,
     low rolling to 65, high rolling above), with the counts per class on the right (Kriegman et
     al.'s trajectories figure); negative fitness drawn as 0, as in his plots."""
-    from agents.analysis.measures import behaviour
-
     plt = _plt()
     best = clipped_at_zero(best)
     conditions = list(dict.fromkeys(best.condition))

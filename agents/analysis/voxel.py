@@ -212,8 +212,9 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
         g = runs[runs.condition == c]
         n = {where: int((g.discovered_in == where).sum()) for where in ("development", "adulthood", "never")}
         first = g.discovered.dropna()
+        median = f"{first.median():g}" if len(first) else "—"
         lines.append(f"| {c} | {len(g)} | {n['development']} | {n['adulthood']} | {n['never']} | {int(g.lost.sum())} | "
-                     f"{int(g.rolls_at_end.sum())}/{len(g)} | " + (f"{first.median():g}" if len(first) else "—") + " |")
+                     f"{int(g.rolls_at_end.sum())}/{len(g)} | {median} |")
     ch = t.champions
     lines += ["", "## Champions and rolling", "",
               f"Each run's champion (its fittest evaluation): distance in body lengths and turns of the body "
