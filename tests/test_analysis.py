@@ -485,7 +485,7 @@ def test_voxel_report(tmp_path, monkeypatch):
     assert "| devo-evo | 6 | 26.50 [" in text
     assert "0.0312" in text or "0.031" in text                 # 6 paired seeds, all higher: exact p = 1/32
     assert "| 6 / 0 / 0 |" in text and "| 0 / 6 / 0 |" in text  # evo shuffles (24-29), devo-evo rolls low (44-49)
-    # devo-evo's best first exceeds 30 at generation 28 - seed (22-27), after development (20): as adults
+    # devo-evo's best first exceeds 30 at generation 28 - seed (22-27), after development (20)
     assert "| devo-evo | 6 | 0 | 6 | 0 | 0 | 6/6 | 24.5 |" in text and "| evo | 6 | 0 | 0 | 6 | 0 | 0/6 | — |" in text
     for name in ("champions", "discovery"):
         assert (tmp_path / f"{name}.png").stat().st_size > 5_000

@@ -380,11 +380,13 @@ def figure_trajectories(best, unit: str = "body lengths"):
 def figure_discovery(runs):
     """When the runs discover rolling (a :func:`~agents.analysis.measures.rolling_discovery`
     table): per condition, the runs whose best first rolls during development, as adults, or
-    never, and how many of them roll at the end (Kriegman et al.'s starting-mass figure)."""
+    never (after it also in a condition that does not develop), and how many of them roll at
+    the end (Kriegman et al.'s starting-mass figure)."""
     plt = _plt()
     conditions = list(dict.fromkeys(runs.condition))
     fig, ax = plt.subplots(figsize=(6.4, 0.8 + 0.55 * len(conditions)))
-    parts = (("development", "C3", "during development"), ("adulthood", "C1", "as adults"), ("never", "0.8", "never"))
+    parts = (("development", "C2", "during development"), ("after", "C4", "after it, or without development"),
+             ("never", "0.8", "never"))
     for k, condition in enumerate(conditions):
         g = runs[runs.condition == condition]
         left = 0
@@ -399,7 +401,7 @@ def figure_discovery(runs):
     ax.invert_yaxis()
     ax.set_xlabel(f"runs: first generation whose best rolls (> {ROLLING_BODY_LENGTHS:g} body lengths)")
     ax.set_xlim(0, max(runs.groupby("condition").size().max() * 1.45, 1))
-    ax.legend(fontsize=8, frameon=False, loc="lower right")
+    ax.legend(fontsize=8, frameon=False, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=3)
     fig.tight_layout()
     return fig
 

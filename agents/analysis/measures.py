@@ -224,7 +224,8 @@ def rolling_discovery(best: pd.DataFrame, development_end=None) -> pd.DataFrame:
     """One row per run of a :func:`population_best` table: ``best`` at its last generation and
     its ``behaviour``, ``discovered`` (the first generation the population's best rolls, above
     :data:`ROLLING_BODY_LENGTHS`; NaN: never), ``discovered_in`` ("development" up to the
-    condition's last generation of development, "adulthood" after, "never"), ``rolls_at_end`` and
+    condition's last generation of development, "after" it or in a condition that does not
+    develop, "never"), ``rolls_at_end`` and
     ``lost`` (discovered, not rolling at the end), and the best at the end of development
     (``best_end_of_development``; NaN for a condition that does not develop).
 
@@ -237,7 +238,7 @@ def rolling_discovery(best: pd.DataFrame, development_end=None) -> pd.DataFrame:
         rolling = run.generation[run.best.to_numpy() > ROLLING_BODY_LENGTHS]
         first = float(rolling.min()) if len(rolling) else float("nan")
         final = float(run.best.iloc[-1])
-        where = "never" if np.isnan(first) else "development" if end and first <= end else "adulthood"
+        where = "never" if np.isnan(first) else "development" if end and first <= end else "after"
         upto = run[run.generation <= end] if end else run.iloc[:0]
         rows.append({"condition": condition, "seed": int(seed), "last_generation": int(run.generation.iloc[-1]),
                      "best": final, "behaviour": str(behaviour(final)), "discovered": first, "discovered_in": where,

@@ -204,16 +204,17 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
     runs = t.runs
     lines += ["", "## When runs discover rolling", "",
               f"A run discovers rolling at the first generation whose population best exceeds "
-              f"{ROLLING_BODY_LENGTHS:g} body lengths: during its condition's development, as an adult, or never; "
-              f"lost: discovered, not rolling at the end (`runs.csv` has every run).", "",
-              "| condition | runs | during development | as adults | never | lost | rolling at the end | "
-              "discovery: median generation |", "|---|---|---|---|---|---|---|---|"]
+              f"{ROLLING_BODY_LENGTHS:g} body lengths: during its condition's development, after it (or in a "
+              f"condition that does not develop), or never; lost: discovered, not rolling at the end (`runs.csv` "
+              f"has every run).", "",
+              "| condition | runs | during development | after it, or without development | never | lost | "
+              "rolling at the end | discovery: median generation |", "|---|---|---|---|---|---|---|---|"]
     for c in t.conditions:
         g = runs[runs.condition == c]
-        n = {where: int((g.discovered_in == where).sum()) for where in ("development", "adulthood", "never")}
+        n = {where: int((g.discovered_in == where).sum()) for where in ("development", "after", "never")}
         first = g.discovered.dropna()
         median = f"{first.median():g}" if len(first) else "—"
-        lines.append(f"| {c} | {len(g)} | {n['development']} | {n['adulthood']} | {n['never']} | {int(g.lost.sum())} | "
+        lines.append(f"| {c} | {len(g)} | {n['development']} | {n['after']} | {n['never']} | {int(g.lost.sum())} | "
                      f"{int(g.rolls_at_end.sum())}/{len(g)} | {median} |")
     ch = t.champions
     lines += ["", "## Champions and rolling", "",
