@@ -37,7 +37,7 @@ from agents.base import Optimizer
 from agents.plugins import load_attribute, resolve_env_id
 from devoevo_gym.development import EPISODE_KWARGS, parse_schedule
 from devoevo_gym.physics import DEFAULT_SOLVER, Solver
-from devoevo_gym.registry import robot_of
+from devoevo_gym.registry import registered_kwargs, robot_of
 from devoevo_gym.robots.base import FIRST_DYNAMICS
 from devoevo_gym.wrappers import MorphologyScheduleVector
 
@@ -399,11 +399,16 @@ def run_state(run_dir) -> dict:
             "evaluations_per_generation": progress.get("evaluations_per_generation") if progress else None}
 
 
+def _dynamics(config: RunConfig) -> str:
+    """The version of the dynamics the run's env simulates (its registered kwargs, then the run's)."""
+    return robot_of(config.env_id).dynamics({**registered_kwargs(config.env_id), **config.env_kwargs})
+
+
 def _config_document(config: RunConfig) -> dict:
     # the solver spelled out: a preset's settings may change between versions (as "converged" did)
     return {"format_version": migrations.FORMAT_VERSION, "run": config.to_dict(),
             "solver_settings": robot_of(config.env_id).resolve_solver(config.solver).settings,
-            "dynamics": robot_of(config.env_id).dynamics(config.env_kwargs),
+            "dynamics": _dynamics(config),
             "devoevo_gym_version": devoevo_gym.__version__}
 
 
@@ -420,7 +425,7 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
             raise records.RunFolderError(
                 f"{run_dir} was simulated with solver {config.solver!r} = {recorded!r}; {config.solver!r} is "
                 f"now {settings!r}, and a run is never resumed on other physics: start a new folder{older}")
-        dynamics = robot_of(config.env_id).dynamics(config.env_kwargs)
+        dynamics = _dynamics(config)
         recorded_dynamics = stored.get("dynamics", FIRST_DYNAMICS)      # folders before the record: the first
         if recorded_dynamics != dynamics:
             raise records.RunFolderError(

@@ -26,6 +26,6 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 for _id, _entry in ENVS.items():
     if _id not in registration.registry:
         registration.register(id=_id, entry_point=f"devoevo_gym.envs:{_entry.single}",
-                              vector_entry_point=f"devoevo_gym.envs:{_entry.vector}")
+                              vector_entry_point=f"devoevo_gym.envs:{_entry.vector}", kwargs=dict(_entry.kwargs))
 
 __all__ = ["Morphology", "ADULT", "robot_of", "__version__"]

@@ -28,12 +28,13 @@ from devoevo_gym.robots.base import GenericRobot, Robot
 
 @dataclass(frozen=True)
 class EnvEntry:
-    """One registered env: its robot class (``"module:Class"``) and its env classes in
-    :mod:`devoevo_gym.envs`."""
+    """One registered env: its robot class (``"module:Class"``), its env classes in
+    :mod:`devoevo_gym.envs` and the kwargs it is registered with (``(name, value)`` pairs)."""
 
     robot: str
     single: str
     vector: str
+    kwargs: tuple = ()
 
 
 STARFISH = "devoevo_gym.robots.starfish:StarfishRobot"
@@ -43,8 +44,17 @@ ENVS = {
     "DevoEvo/StarfishGait-v0": EnvEntry(STARFISH, "StarfishGaitEnv", "StarfishGaitVectorEnv"),
     "DevoEvo/Starfish-v0": EnvEntry(STARFISH, "StarfishEnv", "StarfishVectorEnv"),
     "DevoEvo/VoxelGait-v0": EnvEntry(VOXEL, "VoxelGaitEnv", "VoxelGaitVectorEnv"),
+    # v1: Kriegman's robot as Voxelyze simulates it by default (v0 keeps the lattice, for its runs)
+    "DevoEvo/VoxelGait-v1": EnvEntry(VOXEL, "VoxelGaitEnv", "VoxelGaitVectorEnv", (("model", "voxelyze"),)),
     "DevoEvo/Voxel-v0": EnvEntry(VOXEL, "VoxelEnv", "VoxelVectorEnv"),
 }
+
+
+def registered_kwargs(env_id: str) -> dict:
+    """The kwargs ``env_id`` is registered with (its defaults beyond the env class's; none for a
+    plug-in): what a run's ``env_kwargs`` leave out."""
+    entry = ENVS.get(str(env_id))
+    return dict(entry.kwargs) if entry is not None else {}
 
 
 def robot_of(env_id: str) -> type[Robot]:

@@ -1,5 +1,6 @@
 """The (mu + lambda) ES, the runner's records, checkpoints and resume, executors, CLI."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -253,6 +254,12 @@ def test_the_dynamics_version_is_part_of_a_runs_folder(tmp_path):
         run_evolution(fast_config(generations=2), run)
     assert VoxelRobot.dynamics({}) == VoxelRobot.dynamics({"model": "lattice"}) == FIRST_DYNAMICS
     assert VoxelRobot.dynamics({"model": "voxelyze"}) != FIRST_DYNAMICS
+    # VoxelGait-v1's registered model (the port) counts, though the run's env kwargs leave it out
+    from agents.runner import _dynamics
+
+    v1 = RunConfig(seed=1, generations=1, env_id="DevoEvo/VoxelGait-v1", optimizer="afpo")
+    assert "model" not in v1.env_kwargs and _dynamics(v1) == VoxelRobot.dynamics({"model": "voxelyze"})
+    assert _dynamics(dataclasses.replace(v1, env_id="DevoEvo/VoxelGait-v0")) == FIRST_DYNAMICS
 
 
 def _interrupted(config, run_dir, monkeypatch):

@@ -609,7 +609,10 @@ def test_the_3d_experiment_file_runs_end_to_end(tmp_path):
     configs = {c.condition: c for c, _ in tasks}
     assert {n: c.optimizer_kwargs["reevaluate"] for n, c in configs.items()} == {
         "devo-evo": 120, "evo": 0, "evo-devo": 0, "devo-evo-0.1": 120, "devo-evo-0.5": 120}
-    assert configs["evo-devo"].env_kwargs == {"encoding": "evo-devo", "model": "voxelyze"}
+    assert configs["evo-devo"].env_kwargs == {"encoding": "evo-devo"} and configs["evo"].env_id == "DevoEvo/VoxelGait-v1"
+    from agents.runner import _dynamics
+    from devoevo_gym.robots.voxel import DYNAMICS
+    assert {_dynamics(c) for c in configs.values()} == {DYNAMICS["voxelyze"]}
     text = path.read_text().replace('"1-20"', '"1"').replace('"30"', '"3"').replace("@120", "@2")
     text = re.sub(r"(?m)^generations = 600$", "generations = 3", text)
     small = tmp_path / "small.toml"

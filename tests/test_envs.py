@@ -50,11 +50,23 @@ def test_every_env_is_in_the_registry_with_its_robot():
     # each id is one of the four env classes, holding its registered robot
     kinds = {"DevoEvo/StarfishGait-v0": (GaitEnv, GaitVectorEnv), "DevoEvo/Starfish-v0": (ClosedLoopEnv,
              ClosedLoopVectorEnv), "DevoEvo/VoxelGait-v0": (GaitEnv, GaitVectorEnv),
-             "DevoEvo/Voxel-v0": (ClosedLoopEnv, ClosedLoopVectorEnv)}
+             "DevoEvo/VoxelGait-v1": (GaitEnv, GaitVectorEnv), "DevoEvo/Voxel-v0": (ClosedLoopEnv, ClosedLoopVectorEnv)}
+    assert set(kinds) == set(ENVS)
     for env_id, (single, vector) in kinds.items():
         env, vec = gym.make(env_id).unwrapped, gym.make_vec(env_id, num_envs=2)
         assert isinstance(env, single) and isinstance(vec, vector)
         assert type(env.robot) is type(vec.robot) is robot_of(env_id)
+    # VoxelGait-v1 is Kriegman's robot on the port by default; v0 keeps the lattice, which a
+    # kwarg still selects on either; the closed loop runs on the lattice
+    models = {(env_id, kind): maker(env_id).robot.model for env_id in ("DevoEvo/VoxelGait-v0", "DevoEvo/VoxelGait-v1")
+              for kind, maker in (("single", lambda i: gym.make(i).unwrapped),
+                                  ("vector", lambda i: gym.make_vec(i, num_envs=2)))}
+    assert models == {("DevoEvo/VoxelGait-v0", "single"): "lattice", ("DevoEvo/VoxelGait-v0", "vector"): "lattice",
+                      ("DevoEvo/VoxelGait-v1", "single"): "voxelyze", ("DevoEvo/VoxelGait-v1", "vector"): "voxelyze"}
+    assert gym.make("DevoEvo/VoxelGait-v1", model="lattice").unwrapped.robot.model == "lattice"
+    assert gym.make("DevoEvo/Voxel-v0").unwrapped.robot.model == "lattice"
+    with pytest.raises(ValueError, match="model='lattice'"):
+        gym.make("DevoEvo/VoxelGait-v1", solver="paper")
 
 
 def single_fitness(genotype, seed, morphology=None):

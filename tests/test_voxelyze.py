@@ -355,3 +355,15 @@ def test_halving_voxelyzes_step_keeps_random_gaits():
     assert stats.spearmanr(own["fitness"], half["fitness"])[0] >= 0.9
     assert np.abs(own["fitness"] - half["fitness"]).max() < 0.1
     assert not own["rolled"].any() and not half["rolled"].any()
+
+
+def test_voxelgait_v1_is_the_port_and_passes_the_env_checkers():
+    """DevoEvo/VoxelGait-v1: Kriegman's robot on the port by default, for Gymnasium's and SB3's checkers."""
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("DevoEvo/VoxelGait-v1", render_mode="rgb_array")
+    assert env.unwrapped.robot.model == "voxelyze"
+    check_env(env.unwrapped, skip_render_check=False)
+    sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")    # the [rl] extra
+    sb3_env_checker.check_env(gym.make("DevoEvo/VoxelGait-v1").unwrapped, warn=True)

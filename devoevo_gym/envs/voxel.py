@@ -59,14 +59,16 @@ class VoxelGaitEnv(GaitEnv):
     | morphology | adult   | coefficients; the paper's devo-evo develops ``mass`` |
     | render_mode | None   | "rgb_array" or "human"                    |
     | solver     | "converged" | 8 substeps of 5 sweeps; or "paper" (one 2 ms step of 5 sweeps) |
-    | model      | "lattice" | the dynamics: "lattice" (one particle a voxel, the soft-constraint engine) or "voxelyze" (the port of Voxelyze's voxels and beams, as Kriegman ran it: docs/voxelyze.md; 2x the lattice's cost at adult mass, more for light robots; no ``solver``) |
+    | model      | v1: "voxelyze", v0: "lattice" | the dynamics: "voxelyze" (the port of Voxelyze's voxels and beams, as Kriegman ran it: docs/voxelyze.md; 2x the lattice's cost at adult mass, more for light robots; no ``solver``) or "lattice" (one particle a voxel, the soft-constraint engine; it does not roll) |
 
     ## Vectorized environment
     ``gym.make_vec("DevoEvo/VoxelGait-v0", num_envs=N)``: :class:`VoxelGaitVectorEnv`,
     the N robots in one kernel call per step, each lane the result of the single env.
 
     ## Version History
-    * v0: initial version; ``model="voxelyze"`` added in 0.4.
+    * v1 (0.5): the same env with ``model="voxelyze"`` by default: Kriegman's robot moves as
+      in Voxelyze (it rolls where his does; the lattice does not).
+    * v0: initial version, the lattice by default; ``model="voxelyze"`` added in 0.4.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": GAIT_FPS}
@@ -144,7 +146,7 @@ class VoxelEnv(ClosedLoopEnv):
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
 
     def __init__(self, morphology=None, frame_skip: int = 10, render_mode=None, solver=None):
-        super().__init__(VoxelRobot(solver), morphology, frame_skip, render_mode)
+        super().__init__(VoxelRobot(solver, model="lattice"), morphology, frame_skip, render_mode)
 
 
 class VoxelVectorEnv(ClosedLoopVectorEnv):
@@ -155,4 +157,5 @@ class VoxelVectorEnv(ClosedLoopVectorEnv):
 
     def __init__(self, num_envs: int = 1, morphology=None, frame_skip: int = 10, render_mode=None,
                  autoreset_mode=AutoresetMode.NEXT_STEP, solver=None):
-        super().__init__(VoxelRobot(solver), num_envs, morphology, frame_skip, render_mode, autoreset_mode)
+        super().__init__(VoxelRobot(solver, model="lattice"), num_envs, morphology, frame_skip, render_mode,
+                         autoreset_mode)

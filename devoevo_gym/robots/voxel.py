@@ -467,7 +467,8 @@ class VoxelRobot(Robot):
 
     :param solver: the lattice model's solver (``"converged"`` means :data:`CONVERGED_SOLVER`).
     :param encoding: the gait genotype, ``"evo"`` or ``"evo-devo"``.
-    :param model: its gait dynamics, ``"lattice"`` or ``"voxelyze"`` (:data:`MODELS`); the
+    :param model: its gait dynamics, ``"lattice"`` or ``"voxelyze"`` (:data:`MODELS`;
+        ``DevoEvo/VoxelGait-v1`` is registered with ``"voxelyze"``, v0 keeps the lattice); the
         closed-loop env uses the lattice.
     """
 
@@ -505,7 +506,8 @@ class VoxelRobot(Robot):
             raise ValueError(f"unknown voxel model {model!r}; use one of {MODELS}")
         if model == "voxelyze" and self.resolve_solver(solver).settings != CONVERGED_SOLVER.settings:
             raise ValueError("the voxelyze model integrates as Voxelyze does (explicit, DtFrac 0.35 of its "
-                             "stable step): solver= other than 'converged' applies to the lattice model only")
+                             "stable step): solver= other than 'converged' applies to the lattice model only "
+                             "(model='lattice')")
         self.genes = n_genes(encoding)
         self.encoding = encoding
         self.model = model
