@@ -162,6 +162,12 @@ def voxel_champions(frame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _median_generation(generations: pd.Series) -> str:
+    """The median of the generations given (NaN: none), or a dash if there are none."""
+    present = generations.dropna()
+    return f"{present.median():g}" if len(present) else "—"
+
+
 def _p_cell(p, p_holm, pairs=2) -> str:
     """A test's p and its Holm-adjusted p; a dash where no test was made (every pair equal)."""
     return "—" if pairs < 2 or not np.isfinite(p) else f"{p:.3g} ({p_holm:.3g})"
@@ -212,10 +218,8 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
     for c in t.conditions:
         g = runs[runs.condition == c]
         n = {where: int((g.discovered_in == where).sum()) for where in ("development", "after", "never")}
-        first = g.discovered.dropna()
-        median = f"{first.median():g}" if len(first) else "—"
         lines.append(f"| {c} | {len(g)} | {n['development']} | {n['after']} | {n['never']} | {int(g.lost.sum())} | "
-                     f"{int(g.rolls_at_end.sum())}/{len(g)} | {median} |")
+                     f"{int(g.rolls_at_end.sum())}/{len(g)} | {_median_generation(g.discovered)} |")
     ch = t.champions
     lines += ["", "## Champions and rolling", "",
               f"Each run's champion (its fittest evaluation): distance in body lengths and turns of the body "
@@ -225,10 +229,9 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
               "member | first rolling member: median generation |", "|---|---|---|---|---|---|"]
     for c in t.conditions:
         g = ch[ch.condition == c]
-        first = g.first_rolled.dropna()
         lines.append(f"| {c} | {len(g)} | {g.fitness.median():.2f} [{g.fitness.min():.2f}, {g.fitness.max():.2f}] | "
-                     f"{int(g.rolls.sum())}/{len(g)} | {len(first)}/{len(g)} | "
-                     + (f"{first.median():g}" if len(first) else "—") + " |")
+                     f"{int(g.rolls.sum())}/{len(g)} | {int(g.first_rolled.notna().sum())}/{len(g)} | "
+                     f"{_median_generation(g.first_rolled)} |")
     if len(t.short):
         lines += ["", f"Runs that stopped before generation {t.last} (their last generation counts): "
                   + ", ".join(f"{c} seed {s} at {g}" for (c, s), g in t.short.items()) + "."]
