@@ -10,9 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import pandas as pd
-
 import numpy as np
+import pandas as pd
 
 from agents.analysis.figures import (_save, figure_champions, figure_discovery, figure_median_fitness,
                                      figure_trajectories)
@@ -126,8 +125,9 @@ def voxel_tables(frame, development_end=None, reference=None, development=None, 
     short = best.groupby(["condition", "seed"]).generation.max()
     champions = voxel_champions(frame)
     discovery = rolling_discovery(best, development if development is not None else development_end)
-    runs = discovery.merge(champions.rename(columns={"fitness": "champion_fitness", "generation": "champion_of"})
-                           .drop(columns="champion_of"), on=["condition", "seed"])
+    # one table per run: the champion's "generation" is the run's last, already in last_generation
+    runs = discovery.merge(champions.drop(columns="generation").rename(columns={"fitness": "champion_fitness"}),
+                           on=["condition", "seed"])
     classes = (runs.groupby("condition", sort=False).behaviour.value_counts().unstack(fill_value=0)
                .reindex(index=conditions, columns=list(BEHAVIOURS), fill_value=0))
     table = pd.DataFrame(rows)
