@@ -379,9 +379,9 @@ def figure_trajectories(best, unit: str = "body lengths"):
 
 def figure_discovery(runs):
     """When the runs discover rolling (a :func:`~agents.analysis.measures.rolling_discovery`
-    table): per condition, the runs whose best first rolls during development, as adults, or
-    never (after it also in a condition that does not develop), and how many of them roll at
-    the end (Kriegman et al.'s starting-mass figure)."""
+    table): per condition, the runs whose best first rolls during development, after it (or in
+    a condition that does not develop), or never, and how many of them roll at the end
+    (Kriegman et al.'s starting-mass figure)."""
     plt = _plt()
     conditions = list(dict.fromkeys(runs.condition))
     fig, ax = plt.subplots(figsize=(6.4, 0.8 + 0.55 * len(conditions)))
