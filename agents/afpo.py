@@ -159,17 +159,19 @@ class AFPO(Optimizer):
         return {"population": parse_size(text, "afpo", "the number of survivors N (Kriegman et al.: 30; "
                                                   "a generation then evaluates 2N + 1)")}
 
+    def _reevaluates(self, generation: int) -> bool:
+        return self.reevaluate_until is None or generation <= self.reevaluate_until
+
     @property
     def reevaluate(self) -> bool:
         """Whether the next generation evaluates its survivors again."""
-        return self.reevaluate_until is None or self.generation + 1 <= self.reevaluate_until
+        return self._reevaluates(self.generation + 1)
 
     @property
     def evaluations_per_generation(self) -> int:
         """Survivors (when re-evaluated), their clones and one newcomer, in the next generation
         once the run is under way."""
-        again = self.reevaluate_until is None or max(2, self.generation + 1) <= self.reevaluate_until
-        return (2 if again else 1) * self.population + 1
+        return (2 if self._reevaluates(max(2, self.generation + 1)) else 1) * self.population + 1
 
     def _mutate_rates(self, rates):
         """Every rate, additively (Evo.py: META_MUT_RATE 48/48, META_MUT_SCALE 4/48), within [1/groups, 1]."""
