@@ -19,6 +19,7 @@ from agents.analysis.voxel import voxel_champions
 from agents.records import load_records
 from devoevo_gym import Morphology
 from devoevo_gym.physics import voxelyze as vz
+from devoevo_gym.registry import registered_kwargs
 from devoevo_gym.robots import voxel as vx
 
 FACTORS = (0.5, 1.0, 2.0)
@@ -26,12 +27,14 @@ FACTORS = (0.5, 1.0, 2.0)
 
 def champion_steps(condition_dir) -> dict:
     frame = load_records(condition_dir)
-    models = tuple(sorted({migrations.read_config(run)[0]["run"]["env_kwargs"].get("model", "lattice")
-                           for run in sorted(Path(condition_dir).glob("seed_*"))}))
+    runs = [migrations.read_config(run)[0]["run"] for run in sorted(Path(condition_dir).glob("seed_*"))]
+    # the env's registered kwargs count (VoxelGait-v1 is the port without saying so)
+    models = tuple(sorted({{**registered_kwargs(run["env_id"]), **run["env_kwargs"]}.get("model", "lattice")
+                           for run in runs}))
     genotypes, recorded, morphologies = [], [], set()
     for row in voxel_champions(frame).itertuples():
-        run = frame[frame.seed == row.seed]
-        best = run.loc[run.fitness.idxmax()]
+        run = frame[(frame.seed == row.seed) & (frame.generation == row.champion_generation)]
+        best = run[run.fitness == row.fitness].iloc[0]           # the champion voxel_champions chose
         genotypes.append(np.asarray(best.genotype, np.float32).astype(np.float64))
         recorded.append(best.fitness)
         morphologies.add(Morphology(best["size"], best["stiffness"], best["mass"], best["gravity"]))
