@@ -646,18 +646,25 @@ def test_obrien_fleming_boundaries_are_the_published_ones():
         obrien_fleming(0, 0.01)
 
 
-def test_the_headline_test_waits_for_all_40_pairs(tmp_path, capsys):
-    """examples/headline_test.py takes seeds 1-20 from the committed per-run values and makes
-    no test (prints no p) until all 40 pairs have reached generation 1000."""
+def _headline_module(monkeypatch, recorded):
+    """examples/headline_test.py, its seeds 21-40 file at ``recorded``."""
     import importlib.util
 
     path = Path(__file__).parents[1] / "examples" / "headline_test.py"
     spec = importlib.util.spec_from_file_location("headline_test", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
+    monkeypatch.setattr(module, "RECORDED", recorded)
+    return module
+
+
+def test_the_headline_test_waits_for_all_40_pairs(tmp_path, monkeypatch, capsys):
+    """examples/headline_test.py takes seeds 1-20 from the committed per-run values and makes
+    no test (prints no p) until all 40 pairs have reached generation 1000."""
+    module = _headline_module(monkeypatch, tmp_path / "recorded.csv")
     assert module.main([str(tmp_path)]) == 1
     out = capsys.readouterr().out
-    assert "20 of 40" in out and "40 values from final_fitness.csv" in out and "p =" not in out
+    assert "20 of 40" in out and "40 committed values" in out and "p =" not in out
     # part-way: a condition folder with runs short of generation 1000, another with no records yet
     from agents.runner import RunConfig, run_evolution
 
@@ -668,24 +675,55 @@ def test_the_headline_test_waits_for_all_40_pairs(tmp_path, capsys):
     assert "20 of 40" in capsys.readouterr().out
 
 
+def test_the_headline_test_records_finished_runs_and_checks_them_against_their_folders(
+        tmp_path, monkeypatch, capsys):
+    """``--record`` keeps the finished runs of seeds 21-40 as committed values (a study over
+    machines whose folders do not survive); later they count without their folders, a rerun must
+    agree with them to the last digit, and a run short of the generation is not recorded."""
+    from agents.runner import RunConfig, run_evolution
+
+    recorded = tmp_path / "docs" / "final_fitness.csv"
+    module = _headline_module(monkeypatch, recorded)
+    monkeypatch.setattr(module, "GENERATION", 3)            # "finished" = 3 generations here
+    study = tmp_path / "runs"
+    config = {"generations": 3, "env_kwargs": {"episode_time": 12.0}}
+    run_evolution(RunConfig(seed=21, schedule="adult", **config), study / "adult" / "seed_0021")
+    run_evolution(RunConfig(seed=21, schedule="muscle:0.5@2", **config), study / "muscle0.5" / "seed_0021")
+    run_evolution(RunConfig(seed=22, schedule="adult", generations=2, env_kwargs=config["env_kwargs"]),
+                  study / "adult" / "seed_0022")
+    assert module.main([str(study), "--record"]) == 1
+    out = capsys.readouterr().out
+    assert "recorded 2 new run(s)" in out and "21 of 40" in out and "2 from run folders" in out
+    table = pd.read_csv(recorded)
+    assert sorted(zip(table.condition, table.seed)) == [("adult", 21), ("muscle0.5", 21)]
+    expected = module.measured_finals(study)
+    # recording again adds nothing; without the folders the recorded values stand in, unchanged
+    assert module.main([str(study), "--record"]) == 1
+    assert "recorded 0 new run(s)" in capsys.readouterr().out
+    finals, sources = module.per_run_finals(tmp_path / "elsewhere", recorded)
+    assert sources[("adult", 21)] == sources[("muscle0.5", 21)] == "committed"
+    got = finals[finals.seed == 21].sort_values("condition").final.to_numpy()
+    np.testing.assert_array_equal(got, expected.sort_values("condition").final.to_numpy())
+    # a committed value that its run folder does not reproduce is an error, not a choice
+    table.loc[table.condition == "adult", "final"] += 1e-9
+    table.to_csv(recorded, index=False, float_format="%.17g")
+    with pytest.raises(SystemExit, match="differ.*adult seed 21"):
+        module.main([str(study)])
+
+
 def test_the_headline_test_on_40_pairs_applies_the_sequential_threshold(monkeypatch, capsys):
     """With 40 pairs in, the primary test is the paired Wilcoxon on all 40 against 0.0099, the
     replication the same on seeds 21-40 against 0.01 (known values made to fall between them)."""
-    import importlib.util
-
     from scipy import stats
 
-    path = Path(__file__).parents[1] / "examples" / "headline_test.py"
-    spec = importlib.util.spec_from_file_location("headline_test", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _headline_module(monkeypatch, Path("unused.csv"))
     rng = np.random.default_rng(4)
     adult = rng.normal(500, 50, 40)
     muscle = adult + rng.normal(30, 60, 40)
     table = pd.DataFrame({"condition": ["adult"] * 40 + ["muscle0.5"] * 40, "seed": list(range(1, 41)) * 2,
                           "final": np.concatenate([adult, muscle])})
     sources = {(c, s): "run folder" for c, s in table[["condition", "seed"]].itertuples(index=False)}
-    monkeypatch.setattr(module, "per_run_finals", lambda study: (table, sources))
+    monkeypatch.setattr(module, "per_run_finals", lambda study, recorded: (table, sources))
     assert module.main(["unused"]) == 0
     out = capsys.readouterr().out.splitlines()
     p_all = stats.wilcoxon(adult, muscle).pvalue
