@@ -225,7 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "window of adult bodies when development ends at GENERATION) is reported too (starfish)")
     rep.add_argument("--pair", type=_pair, action="append", default=[], metavar="CONDITION:REFERENCE",
                      help="also test CONDITION against REFERENCE seed by seed, besides every condition "
-                          "against the first (repeatable), e.g. mass0.125:paper-mass0.125")
+                          "against the first (repeatable; voxel runs: at the last generation), e.g. "
+                          "mass0.125:paper-mass0.125")
     rep.add_argument("--cost-matched", type=_cost_matched, action="append", default=[],
                      metavar="CONDITION@GENERATION:OTHER",
                      help="voxel runs: CONDITION at GENERATION against OTHER at the generation of the same number "

@@ -132,7 +132,7 @@ def condition_tasks(out, schedule, generations, seeds, population=None, optimize
 
 EXPERIMENT_SETTINGS = {"out", "generations", "seeds", "population", "optimizer", "optimizer_kwargs",
                        "checkpoint_every", "episode_time", "env", "encoding", "model", "solver", "conditions"}
-CONDITION_SETTINGS = {"schedule", "solver", "optimizer_kwargs", "encoding"}
+CONDITION_SETTINGS = {"schedule", "solver", "optimizer_kwargs", "encoding", "population"}
 
 
 def load_experiment(path) -> dict:
@@ -171,20 +171,22 @@ def experiment_tasks(spec: dict, out=None):
     tasks, dirs = [], []
     for name, condition in spec["conditions"].items():
         # a condition is a schedule string, or a table {schedule = "...", solver = "paper",
-        # encoding = "evo-devo", optimizer_kwargs = {reevaluate = true}} (its optimizer_kwargs
-        # update the file's, its solver and encoding replace them)
+        # encoding = "evo-devo", population = "15", optimizer_kwargs = {reevaluate = true}}
+        # (its optimizer_kwargs update the file's, its other settings replace them)
         schedule, solver, encoding = condition, spec.get("solver"), spec.get("encoding")
+        population = spec.get("population")
         optimizer_kwargs = dict(_table(spec.get("optimizer_kwargs", {}), "optimizer_kwargs"))
         if isinstance(condition, dict):
             unknown = set(condition) - CONDITION_SETTINGS
             if "schedule" not in condition or unknown:
                 raise ValueError(f"condition {name!r}: a table takes 'schedule' and optionally 'solver', "
-                                 f"'encoding' and 'optimizer_kwargs', got {sorted(condition)}")
+                                 f"'encoding', 'population' and 'optimizer_kwargs', got {sorted(condition)}")
             schedule, solver = condition["schedule"], condition.get("solver", solver)
             encoding = condition.get("encoding", encoding)
+            population = condition.get("population", population)
             optimizer_kwargs.update(_table(condition.get("optimizer_kwargs", {}), f"condition {name!r}'s "
                                                                                   f"optimizer_kwargs"))
-        tasks += condition_tasks(out / name, schedule, int(spec["generations"]), seeds, spec.get("population"),
+        tasks += condition_tasks(out / name, schedule, int(spec["generations"]), seeds, population,
                                  spec.get("optimizer", "mu-lambda"), int(spec.get("checkpoint_every", 50)), name,
                                  optimizer_kwargs=optimizer_kwargs or None,
                                  episode_time=spec.get("episode_time"), env_id=spec.get("env", DEFAULT_ENV),
@@ -253,7 +255,7 @@ def report(paths, out, at: int | None = None, pairs=(), cost_matched=()) -> Path
     the paper's, or Kriegman et al.'s for voxel runs; ``at``: as of that generation (starfish:
     and the first 50 generations after it, once every run has reached them; voxel: the runs that
     have reached it, up to it, so that runs still going compare at one generation), ``pairs``: more
-    ``(condition, reference)`` pairs to test (starfish) and ``cost_matched``: ``(condition,
+    ``(condition, reference)`` pairs to test (voxel: at the last generation) and ``cost_matched``: ``(condition,
     generation, other)`` comparisons at equal cost (voxel)."""
     from agents import analysis
 
@@ -263,12 +265,10 @@ def report(paths, out, at: int | None = None, pairs=(), cost_matched=()) -> Path
     configs = _run_configs(dirs)
     if any(robot_of(c["env_id"]).report == "voxel" for c in configs):
         # Kriegman et al.'s conventions: medians, bootstrapped CIs, shuffling/rolling split
-        if pairs:
-            raise ValueError("--pair applies to starfish reports")
         development = {d.name: max((parse_schedule(c["schedule"]).length for c in _run_configs([d])), default=0)
                        for d in dirs}
         return analysis.voxel_report(dirs, out, development_end=max(development.values()) or None, at=at,
-                                     development=development, cost_matched=cost_matched)
+                                     development=development, cost_matched=cost_matched, pairs=pairs)
     if cost_matched:
         raise ValueError("--cost-matched applies to voxel reports")
     # each condition's last generation of development across generations (records name conditions

@@ -665,6 +665,10 @@ def test_experiment_files_pass_optimizer_arguments(tmp_path):
                                                           "evo-devo": {"schedule": "adult", "encoding": "evo-devo"}}}
     encodings = {c.condition: c.env_kwargs["encoding"] for c, _ in experiment_tasks(spec_enc)[0]}
     assert encodings == {"evo": "evo", "evo-devo": "evo-devo"}
+    # a condition's own population (the paper's devo-evo at 15 survivors beside evo-devo at 30)
+    spec_pop = {**spec, "conditions": {"evo-devo": "adult", "devo-evo-15": {"schedule": "adult", "population": "15"}}}
+    sizes = {c.condition: c.make_optimizer(72).evaluations_per_generation for c, _ in experiment_tasks(spec_pop)[0]}
+    assert sizes == {"evo-devo": 31, "devo-evo-15": 16}
     for bad, message in (({"optimizer_kwargs": 3}, "is a table"), ({"optimizer_kwargs": {"bogus": 1}}, "bogus"),
                          ({"optimizer_kwargs": {"mu": "development"}, "optimizer": "mu-lambda",
                            "population": None}, "development length only"),

@@ -524,6 +524,17 @@ def test_cost_matched_comparison_and_classes_on_known_answers(tmp_path, monkeypa
     text = analysis.voxel_report(["a", "b"], tmp_path, cost_matched=[("a", 5, "b")]).read_text()
     assert "| a (5, 30) | 13.50 | b (10, 30) | 11.75 | 6/6 | 0.0312 (" in text
     assert pd.read_csv(tmp_path / "cost_matched.csv").other_generation.tolist() == [10]
+    # --pair: b against a at the last generation, 20: b's 20 + seed / 2 behind a's 40 + seed in all 6 pairs
+    row = analysis.voxel.paired_table(best, [("b", "a")], 20).iloc[0]
+    assert (row.pairs, row.higher, row["median"], row.other_median) == (6, 0, 21.75, 43.5)
+    assert row.p == pytest.approx(2 / 64)
+    text = analysis.voxel_report(["a", "b"], tmp_path / "pairs", cost_matched=[("a", 5, "b")],
+                                 pairs=[("b", "a")]).read_text()
+    # Holm over the report's three tests (b against the reference a, at equal cost, the pair): 3 x 2/64
+    assert "## Pairs at generation 20" in text and "| b | 21.75 | a | 43.50 | 0/6 | 0.0312 (0.0938) |" in text
+    assert pd.read_csv(tmp_path / "pairs" / "paired.csv").other.tolist() == ["a"]
+    with pytest.raises(ValueError, match=r"no runs of \['c'\]"):
+        analysis.voxel.paired_table(best, [("c", "a")], 20)
     # the paper's classes, and discovery during a condition's own development
     assert analysis.measures.behaviour([-1, 30, 30.5, 65, 65.5]).tolist() == [
         "shuffling", "shuffling", "low rolling", "low rolling", "high rolling"]
@@ -595,6 +606,26 @@ def test_voxel_runs_get_the_voxel_report_and_replay_exactly(tmp_path, capsys):
     assert (tmp_path / "best.gif").stat().st_size > 10_000
 
 
+def test_the_3d_population_file_shares_the_main_files_seeds_and_folder(tmp_path):
+    """examples/voxel_paper_population.toml (issue 27's run 3): the conditions with 15 and 7
+    survivors go beside voxel_paper.toml's, with its seeds, generations, robot and folder."""
+    from agents.experiment import experiment_tasks, load_experiment
+
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    main, _, out = experiment_tasks(load_experiment(examples / "voxel_paper.toml"))
+    tasks, dirs, population_out = experiment_tasks(load_experiment(examples / "voxel_paper_population.toml"))
+    assert population_out == out and [d.name for d in dirs] == ["devo-evo-pop15", "evo-devo-pop15", "devo-evo-pop7"]
+    assert {c.seed for c, _ in tasks} == {c.seed for c, _ in main} and len(tasks) == 60
+    reference = {c.condition: c for c, _ in main}
+    twins = {"devo-evo-pop15": "devo-evo", "evo-devo-pop15": "evo-devo", "devo-evo-pop7": "devo-evo"}
+    for config, _ in tasks:
+        twin = reference[twins[config.condition]]
+        assert (config.schedule, config.generations, config.env_id, config.env_kwargs) == (
+            twin.schedule, twin.generations, twin.env_id, twin.env_kwargs)
+        survivors = {"devo-evo-pop15": 15, "evo-devo-pop15": 15, "devo-evo-pop7": 7}[config.condition]
+        assert config.optimizer_kwargs == {**twin.optimizer_kwargs, "population": survivors}
+
+
 def test_the_3d_experiment_file_runs_end_to_end(tmp_path):
     """examples/voxel_paper.toml (issue 27) as a user runs it, shrunk to 1 seed x 3 generations of
     3 survivors and 2 generations of development: evolve, then the report at equal cost."""
@@ -621,9 +652,10 @@ def test_the_3d_experiment_file_runs_end_to_end(tmp_path):
     frame = load_records(tmp_path / "runs" / "devo-evo")
     assert frame.groupby("generation").size().tolist() == [3, 7, 4]        # re-evaluated while it develops
     assert cli_main(["report", str(tmp_path / "runs"), "--out", str(tmp_path / "report"),
-                     "--cost-matched", "devo-evo@2:evo-devo"]) == 0
+                     "--cost-matched", "devo-evo@2:evo-devo", "--pair", "devo-evo-0.1:evo"]) == 0
     report = (tmp_path / "report" / "report.md").read_text()
     assert "| devo-evo (2, 10) |" in report and "| evo-devo (3, 11) |" in report   # 3+7 against 3+4+4
+    assert "## Pairs at generation 3" in report and "| devo-evo-0.1 |" in report.split("## Pairs")[1]
     for condition in ("evo", "evo-devo", "devo-evo-0.1", "devo-evo-0.5"):
         assert f"| {condition} | 1 |" in report
 

@@ -45,7 +45,9 @@ class VoxelTables:
     :ivar cost_matched: one row per comparison at equal cost: ``condition, generation,
         evaluations, other, other_generation, other_evaluations, pairs, median, other_median,
         higher`` (pairs where ``condition`` is ahead) and ``p`` (paired Wilcoxon) (``cost_matched.csv``).
-    Both tables' ``p_holm`` are Holm-adjusted over every test of the report together.
+    :ivar paired: one row per extra pair of conditions at the last generation, the same columns
+        without the evaluations (``paired.csv``).
+    Every table's ``p_holm`` is Holm-adjusted over every test of the report together.
     """
 
     signed: pd.DataFrame
@@ -61,6 +63,7 @@ class VoxelTables:
     runs: pd.DataFrame
     classes: pd.DataFrame
     cost_matched: pd.DataFrame
+    paired: pd.DataFrame
 
 
 def population_best_at(best: pd.DataFrame, generation: int) -> pd.DataFrame:
@@ -70,31 +73,52 @@ def population_best_at(best: pd.DataFrame, generation: int) -> pd.DataFrame:
     return upto.groupby(["condition", "seed"]).best.last().reset_index()
 
 
+def _compared(best, condition, generation, other, other_generation) -> dict:
+    """``condition``'s population best at ``generation`` against ``other``'s at ``other_generation``,
+    paired by seed (Wilcoxon signed-rank: the seed fixes the first population, and the classes
+    make the values far from normal)."""
+    a = population_best_at(best, int(generation))
+    b = population_best_at(best, int(other_generation))
+    mine = a[a.condition == condition].set_index("seed").best
+    theirs = b[b.condition == other].set_index("seed").best
+    seeds = mine.index.intersection(theirs.index)
+    test = paired_test(theirs.loc[seeds].to_numpy(), mine.loc[seeds].to_numpy())
+    return {"condition": condition, "generation": int(generation), "other": other,
+            "other_generation": int(other_generation), "pairs": len(seeds),
+            "median": float(mine.loc[seeds].median()), "other_median": float(theirs.loc[seeds].median()),
+            "higher": test["higher"], "p": test["wilcoxon_p"]}
+
+
+COMPARED = ["condition", "generation", "other", "other_generation", "pairs", "median", "other_median", "higher", "p"]
+
+
 def cost_matched_table(frame, best, comparisons) -> pd.DataFrame:
     """Each ``(condition, generation, other)`` of ``comparisons``: ``condition``'s population best
     at ``generation`` against ``other``'s at the generation of equal cost (evaluations spent,
-    :func:`~agents.analysis.measures.cost_matched_generation`), paired by seed (Wilcoxon
-    signed-rank: the seed fixes the first population, and the classes make the values far from
-    normal)."""
+    :func:`~agents.analysis.measures.cost_matched_generation`), paired by seed."""
     evaluations = cumulative_evaluations(frame)
     rows = []
     for condition, generation, other in comparisons:
         cost, other_generation, other_cost = cost_matched_generation(evaluations, condition, int(generation), other)
-        a = population_best_at(best, int(generation))
-        b = population_best_at(best, other_generation)
-        mine = a[a.condition == condition].set_index("seed").best
-        theirs = b[b.condition == other].set_index("seed").best
-        seeds = mine.index.intersection(theirs.index)
-        test = paired_test(theirs.loc[seeds].to_numpy(), mine.loc[seeds].to_numpy())
-        rows.append({"condition": condition, "generation": int(generation), "evaluations": cost, "other": other,
-                     "other_generation": other_generation, "other_evaluations": other_cost, "pairs": len(seeds),
-                     "median": float(mine.loc[seeds].median()), "other_median": float(theirs.loc[seeds].median()),
-                     "higher": test["higher"], "p": test["wilcoxon_p"]})
+        rows.append({**_compared(best, condition, generation, other, other_generation),
+                     "evaluations": cost, "other_evaluations": other_cost})
     return pd.DataFrame(rows, columns=["condition", "generation", "evaluations", "other", "other_generation",
                                        "other_evaluations", "pairs", "median", "other_median", "higher", "p"])
 
 
-def voxel_tables(frame, development_end=None, reference=None, development=None, cost_matched=()) -> VoxelTables:
+def paired_table(best, pairs, generation) -> pd.DataFrame:
+    """Each ``(condition, other)`` of ``pairs`` at one ``generation``, paired by seed (``--pair``:
+    e.g. devo-evo with 15 survivors against evo-devo with 15, both at the last generation)."""
+    conditions = set(best.condition)
+    for pair in pairs:
+        missing = [c for c in pair if c not in conditions]
+        if missing:
+            raise ValueError(f"--pair {':'.join(pair)}: no runs of {missing} (conditions: {sorted(conditions)})")
+    return pd.DataFrame([_compared(best, c, generation, other, generation) for c, other in pairs], columns=COMPARED)
+
+
+def voxel_tables(frame, development_end=None, reference=None, development=None, cost_matched=(),
+                 pairs=()) -> VoxelTables:
     """Every number of the voxel report, from the records ``frame`` (see :class:`VoxelTables`).
 
     :param development_end: the generation development ends (a column of the table if before the end).
@@ -102,6 +126,7 @@ def voxel_tables(frame, development_end=None, reference=None, development=None, 
     :param development: condition -> its last generation of development (default: ``development_end``
         for every condition), for when each run first rolls.
     :param cost_matched: ``(condition, generation, other)`` comparisons at equal cost.
+    :param pairs: more ``(condition, other)`` comparisons, at the last generation.
     """
     signed = population_best(frame)
     best = clipped_at_zero(signed)                      # Kriegman's plot_main.py; the csv keeps the sign
@@ -132,11 +157,16 @@ def voxel_tables(frame, development_end=None, reference=None, development=None, 
                .reindex(index=conditions, columns=list(BEHAVIOURS), fill_value=0))
     table = pd.DataFrame(rows)
     matched = cost_matched_table(frame, best, cost_matched)
-    # Holm over every test of the report (the table's and the cost-matched ones): NaN, no test
-    adjusted = holm(np.concatenate([table.p.to_numpy(float), matched.p.to_numpy(float)]))
-    table["p_holm"], matched["p_holm"] = adjusted[:len(table)], adjusted[len(table):]
+    paired = paired_table(best, pairs, last)
+    # Holm over every test of the report (the table's, the cost-matched and the paired ones): NaN, no test
+    tests = [table, matched, paired]
+    adjusted = holm(np.concatenate([t.p.to_numpy(float) for t in tests]))
+    start = 0
+    for t in tests:
+        t["p_holm"] = adjusted[start:start + len(t)]
+        start += len(t)
     return VoxelTables(signed, best, conditions, reference, last, development_end, moments, table,
-                       short[short < last], champions, runs, classes, matched)
+                       short[short < last], champions, runs, classes, matched, paired)
 
 
 def voxel_champions(frame) -> pd.DataFrame:
@@ -207,6 +237,14 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
             lines.append(f"| {r.condition} ({r.generation}, {r.evaluations}) | {r.median:.2f} | {r.other} "
                          f"({r.other_generation}, {r.other_evaluations}) | {r.other_median:.2f} | "
                          f"{r.higher}/{r.pairs} | {_p_cell(r.p, r.p_holm, r.pairs)} |")
+    if len(t.paired):
+        lines += ["", f"## Pairs at generation {t.last}", "",
+                  "Population best, median over the paired seeds; ahead: pairs where the first is higher; p: paired "
+                  "Wilcoxon signed-rank (Holm-adjusted).", "",
+                  "| condition | median | against | median | ahead | p (Holm) |", "|---|---|---|---|---|---|"]
+        for r in t.paired.itertuples():
+            lines.append(f"| {r.condition} | {r.median:.2f} | {r.other} | {r.other_median:.2f} | "
+                         f"{r.higher}/{r.pairs} | {_p_cell(r.p, r.p_holm, r.pairs)} |")
     runs = t.runs
     lines += ["", "## When runs discover rolling", "",
               f"A run discovers rolling at the first generation whose population best exceeds "
@@ -240,11 +278,12 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
 
 
 def voxel_report(condition_dirs, out, development_end=None, reference=None, at=None, development=None,
-                 cost_matched=()) -> Path:
+                 cost_matched=(), pairs=()) -> Path:
     """The voxel experiment's figures (PNG and SVG) and ``report.md``: per condition the
     median best fitness at the end of development and at the end, with 95 % bootstrapped
     CIs, the paper's classes, paired Wilcoxon tests against ``reference`` (default: the first),
-    comparisons at equal cost (``cost_matched``: ``(condition, generation, other)``), when each
+    comparisons at equal cost (``cost_matched``: ``(condition, generation, other)``) and at the
+    last generation (``pairs``: ``(condition, other)``), when each
     run first rolls (``development``: condition -> its last generation of development), and
     every run's champion with its turns (``runs.csv``); ``at``: as of that generation, the runs
     that have reached it.  Holm adjusts every test of the report together.
@@ -256,7 +295,7 @@ def voxel_report(condition_dirs, out, development_end=None, reference=None, at=N
         frame = frame[reached & (frame.generation <= at)]
         if frame.empty:
             raise ValueError(f"no run has reached generation {at}")
-    tables = voxel_tables(frame, development_end, reference, development, cost_matched)
+    tables = voxel_tables(frame, development_end, reference, development, cost_matched, pairs)
     figures = {"median_fitness": figure_median_fitness(tables.best, development_end=development_end),
                "trajectories": figure_trajectories(tables.best),
                "champions": figure_champions(tables.champions),
@@ -266,6 +305,7 @@ def voxel_report(condition_dirs, out, development_end=None, reference=None, at=N
     (out / "report.md").write_text(render_voxel_report(tables, figures))
     tables.signed.to_csv(out / "population_best.csv", index=False)
     tables.runs.to_csv(out / "runs.csv", index=False)
-    if len(tables.cost_matched):
-        tables.cost_matched.to_csv(out / "cost_matched.csv", index=False)
+    for name, table in (("cost_matched", tables.cost_matched), ("paired", tables.paired)):
+        if len(table):
+            table.to_csv(out / f"{name}.csv", index=False)
     return out / "report.md"
