@@ -63,9 +63,23 @@ def _cost_matched(text):
     return condition, int(generation), other
 
 
+# what an experiment file sets for every condition: with --config, the file's word stands
+FILE_SETTINGS = (("--schedule", "schedule"), ("--generations", "generations"), ("--population", "population"),
+                 ("--optimizer", "optimizer"), ("--checkpoint-every", "checkpoint_every"),
+                 ("--episode-time", "episode_time"), ("--env", "env"), ("--encoding", "encoding"),
+                 ("--model", "model"), ("--solver", "solver"))
+
+
 def cmd_evolve(args) -> int:
     if args.config:
-        tasks, dirs, out = experiment.experiment_tasks(experiment.load_experiment(args.config), args.out)
+        given = [flag for flag, name in FILE_SETTINGS if getattr(args, name) is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)} with --config: the experiment file sets them for every "
+                             f"condition (edit the file, or run without --config)")
+        spec = experiment.load_experiment(args.config)
+        if args.seeds is not None:          # a part of the study's seeds, e.g. the ones another machine has not run
+            spec = {**spec, "seeds": args.seeds}
+        tasks, dirs, out = experiment.experiment_tasks(spec, args.out)
     else:
         missing = [flag for flag, v in (("--schedule", args.schedule), ("--generations", args.generations),
                                         ("--seeds", args.seeds), ("--out", args.out)) if v is None]
@@ -73,9 +87,9 @@ def cmd_evolve(args) -> int:
             raise ValueError(f"evolve needs {', '.join(missing)} (or --config FILE)")
         out = Path(args.out)
         tasks = experiment.condition_tasks(out, args.schedule, args.generations, experiment.parse_seeds(args.seeds),
-                                           args.population, args.optimizer, args.checkpoint_every,
-                                           episode_time=args.episode_time, env_id=args.env, encoding=args.encoding,
-                                           solver=args.solver, model=args.model)
+                                           args.population, args.optimizer or "mu-lambda", args.checkpoint_every or 50,
+                                           episode_time=args.episode_time, env_id=args.env or experiment.DEFAULT_ENV,
+                                           encoding=args.encoding, solver=args.solver, model=args.model)
         dirs = [out]
     figure = experiment.evolve(tasks, dirs, out, executor=args.executor, workers=args.workers,
                                address=args.address, quiet=args.quiet, threads=args.threads,
@@ -171,20 +185,21 @@ def build_parser() -> argparse.ArgumentParser:
     evolve.add_argument("--schedule", help="developmental schedule, e.g. adult, muscle:0.5@2000, "
                                            "or evo-devo:SIZE (growth within episodes)")
     evolve.add_argument("--generations", type=_positive_int)
-    evolve.add_argument("--seeds", help="e.g. 1-100 or 1,4,9 (paired across conditions)")
+    evolve.add_argument("--seeds", help="e.g. 1-100 or 1,4,9 (paired across conditions; with --config, in place "
+                                        "of the file's)")
     evolve.add_argument("--population", help="what the optimiser makes of it: mu-lambda PARENTS+CHILDREN "
                                              "(default 5+15), afpo N survivors (default 30), cma N (default 20)")
-    evolve.add_argument("--optimizer", default="mu-lambda",
-                        help="mu-lambda, cma, afpo, or your own: module:Class (importable or in the working "
+    evolve.add_argument("--optimizer",
+                        help="mu-lambda (default), cma, afpo, or your own: module:Class (importable or in the working "
                              "directory) or path/to/file.py:Class")
     evolve.add_argument("--out", help="condition folder (a run folder seed_0001, seed_0002, ... per seed)")
-    evolve.add_argument("--checkpoint-every", type=_positive_int, default=50)
+    evolve.add_argument("--checkpoint-every", type=_positive_int, help="generations (default 50)")
     evolve.add_argument("--episode-time", type=float,
                         help=f"the starfish's episode length in s, settling included (default "
                              f"{starfish.EPISODE_TIME:g}, as the paper); the voxel robot's is Kriegman et al.'s "
                              f"{voxel.EPISODE_TIME:g} s, fixed")
-    evolve.add_argument("--env", default=experiment.DEFAULT_ENV,
-                        help="a gait env: DevoEvo/StarfishGait-v0, DevoEvo/VoxelGait-v0, or module:ID / "
+    evolve.add_argument("--env",
+                        help=f"a gait env ({experiment.DEFAULT_ENV} by default), DevoEvo/VoxelGait-v1, or module:ID / "
                              "path/to/file.py:ID for one that module registers")
     evolve.add_argument("--encoding", choices=["evo", "evo-devo"], help="voxel genotype encoding")
     evolve.add_argument("--model", choices=["lattice", "voxelyze"],
