@@ -74,10 +74,15 @@ def cmd_evolve(args) -> int:
     if args.config:
         given = [flag for flag, name in FILE_SETTINGS if getattr(args, name) is not None]
         if given:
-            raise ValueError(f"{', '.join(given)} with --config: the experiment file sets them for every "
-                             f"condition (edit the file, or run without --config)")
+            raise ValueError(f"{', '.join(given)} with --config: with an experiment file, these are set in the "
+                             f"file for every condition (edit it, or run without --config)")
         spec = experiment.load_experiment(args.config)
         if args.seeds is not None:          # a part of the study's seeds, e.g. the ones another machine has not run
+            part, study = experiment.parse_seeds(args.seeds), experiment.parse_seeds(spec["seeds"])
+            outside = sorted(set(part) - set(study))
+            if outside:
+                raise ValueError(f"--seeds {args.seeds}: seeds {outside} are not among {args.config}'s "
+                                 f"({spec['seeds']}); --seeds picks a part of them, it does not extend the study")
             spec = {**spec, "seeds": args.seeds}
         tasks, dirs, out = experiment.experiment_tasks(spec, args.out)
     else:
@@ -185,8 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
     evolve.add_argument("--schedule", help="developmental schedule, e.g. adult, muscle:0.5@2000, "
                                            "or evo-devo:SIZE (growth within episodes)")
     evolve.add_argument("--generations", type=_positive_int)
-    evolve.add_argument("--seeds", help="e.g. 1-100 or 1,4,9 (paired across conditions; with --config, in place "
-                                        "of the file's)")
+    evolve.add_argument("--seeds", help="e.g. 1-100 or 1,4,9 (paired across conditions; with --config, a part "
+                                        "of the file's seeds)")
     evolve.add_argument("--population", help="what the optimiser makes of it: mu-lambda PARENTS+CHILDREN "
                                              "(default 5+15), afpo N survivors (default 30), cma N (default 20)")
     evolve.add_argument("--optimizer",

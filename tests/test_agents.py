@@ -474,14 +474,21 @@ def test_cli_evolve_status_and_plot(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "adult: 2/2 runs done" in out and "muscle0.5: 2/2 runs done" in out
     assert len(pd.read_parquet(tmp_path / "demo")) == 2 * 2 * 3 * 3
-    # --seeds in place of the file's (a part of a study, as one machine of several runs it)
-    assert cli_main(["evolve", "--config", str(exp), "--seeds", "3", "--quiet"]) == 0
-    assert sorted(p.name for p in (tmp_path / "demo" / "adult").glob("seed_*")) == ["seed_0001", "seed_0002",
-                                                                                   "seed_0003"]
+    # --seeds: a part of the file's seeds (as one machine of several runs them), not more
+    other = tmp_path / "other.toml"
+    other.write_text(exp.read_text().replace(str(tmp_path / "demo"), str(tmp_path / "part")))
+    assert cli_main(["evolve", "--config", str(other), "--seeds", "2", "--quiet"]) == 0
+    assert [p.name for p in (tmp_path / "part" / "adult").glob("seed_*")] == ["seed_0002"]
+    assert cli_main(["evolve", "--config", str(other), "--seeds", "2-3", "--quiet"]) == 2
+    assert "seeds [3] are not among" in capsys.readouterr().err
     # the file's settings are the file's: given again on the command line they are refused, not ignored
-    for flags in (["--generations", "5"], ["--population", "2+4"], ["--solver", "paper"], ["--env", "x"]):
-        assert cli_main(["evolve", "--config", str(exp), "--quiet", *flags]) == 2
-        assert f"{flags[0]} with --config: the experiment file sets them" in capsys.readouterr().err
+    from agents.cli import FILE_SETTINGS
+
+    values = {"--schedule": "adult", "--population": "2+4", "--optimizer": "cma", "--episode-time": "12",
+              "--env": "x", "--encoding": "evo", "--model": "lattice", "--solver": "paper"}
+    for flag, _ in FILE_SETTINGS:
+        assert cli_main(["evolve", "--config", str(exp), "--quiet", flag, values.get(flag, "5")]) == 2
+        assert f"{flag} with --config: with an experiment file, these are set in the file" in capsys.readouterr().err
 
 
 def test_a_run_folder_is_locked_while_it_runs(tmp_path):

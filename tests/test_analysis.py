@@ -524,17 +524,27 @@ def test_cost_matched_comparison_and_classes_on_known_answers(tmp_path, monkeypa
     text = analysis.voxel_report(["a", "b"], tmp_path, cost_matched=[("a", 5, "b")]).read_text()
     assert "| a (5, 30) | 13.50 | b (10, 30) | 11.75 | 6/6 | 0.0312 (" in text
     assert pd.read_csv(tmp_path / "cost_matched.csv").other_generation.tolist() == [10]
-    # --pair: b against a at the last generation, 20: b's 20 + seed / 2 behind a's 40 + seed in all 6 pairs
+    # --pair: b against a at the last generation, 20: b's 20 + seed / 2 behind a's 40 + seed in all 6 pairs;
+    # a run short of generation 20 (seed 7, both conditions) is left out of the pairs
     row = analysis.voxel.paired_table(best, [("b", "a")], 20).iloc[0]
     assert (row.pairs, row.higher, row["median"], row.other_median) == (6, 0, 21.75, 43.5)
     assert row.p == pytest.approx(2 / 64)
-    text = analysis.voxel_report(["a", "b"], tmp_path / "pairs", cost_matched=[("a", 5, "b")],
-                                 pairs=[("b", "a")]).read_text()
-    # Holm over the report's three tests (b against the reference a, at equal cost, the pair): 3 x 2/64
-    assert "## Pairs at generation 20" in text and "| b | 21.75 | a | 43.50 | 0/6 | 0.0312 (0.0938) |" in text
-    assert pd.read_csv(tmp_path / "pairs" / "paired.csv").other.tolist() == ["a"]
-    with pytest.raises(ValueError, match=r"no runs of \['c'\]"):
-        analysis.voxel.paired_table(best, [("c", "a")], 20)
+    short = analysis.population_best(pd.concat([synthetic_run(c, 7, 10, n=3, fitness=lambda g, i: 99.0)
+                                                for c in ("a", "b")], ignore_index=True))
+    assert analysis.voxel.paired_table(pd.concat([best, short]), [("b", "a")], 20).iloc[0].pairs == 6
+    # a third condition c (b's fitness + 1): the pair c:b is its own test, Holm-adjusted over the report's four
+    # (b and c against the reference a, a at equal cost, the pair), 4 x 2/64 at most
+    third = pd.concat([synthetic_run("c", s, 20, n=3, fitness=lambda g, i, s=s: g + 0.5 * s + 1.0)
+                       for s in range(1, 7)], ignore_index=True)
+    monkeypatch.setattr(analysis.voxel, "load_records", lambda *dirs, **kwargs: pd.concat([frame, third]))
+    text = analysis.voxel_report(["a", "b", "c"], tmp_path / "pairs", cost_matched=[("a", 5, "b")],
+                                 pairs=[("c", "b")]).read_text()
+    assert "## Pairs at generation 20" in text and "| c | 22.75 | b | 21.75 | 6/6 | 0.0312 (0.125) |" in text
+    assert pd.read_csv(tmp_path / "pairs" / "paired.csv").other.tolist() == ["b"]
+    with pytest.raises(ValueError, match=r"no runs of \['d'\]"):
+        analysis.voxel.paired_table(best, [("d", "a")], 20)
+    with pytest.raises(ValueError, match="against 'a' already"):
+        analysis.voxel.paired_table(best, [("b", "a")], 20, reference="a")
     # the paper's classes, and discovery during a condition's own development
     assert analysis.measures.behaviour([-1, 30, 30.5, 65, 65.5]).tolist() == [
         "shuffling", "shuffling", "low rolling", "low rolling", "high rolling"]

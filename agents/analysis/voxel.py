@@ -106,15 +106,21 @@ def cost_matched_table(frame, best, comparisons) -> pd.DataFrame:
                                        "other_evaluations", "pairs", "median", "other_median", "higher", "p"])
 
 
-def paired_table(best, pairs, generation) -> pd.DataFrame:
-    """Each ``(condition, other)`` of ``pairs`` at one ``generation``, paired by seed (``--pair``:
-    e.g. devo-evo with 15 survivors against evo-devo with 15, both at the last generation)."""
+def paired_table(best, pairs, generation, reference=None) -> pd.DataFrame:
+    """Each ``(condition, other)`` of ``pairs`` at one ``generation``, paired by seed on the runs
+    that have reached it (``--pair``: e.g. devo-evo with 15 survivors against evo-devo with 15).
+    A pair with ``reference`` is refused: the report tests every condition against it already."""
     conditions = set(best.condition)
     for pair in pairs:
         missing = [c for c in pair if c not in conditions]
         if missing:
             raise ValueError(f"--pair {':'.join(pair)}: no runs of {missing} (conditions: {sorted(conditions)})")
-    return pd.DataFrame([_compared(best, c, generation, other, generation) for c, other in pairs], columns=COMPARED)
+        if reference in pair:
+            raise ValueError(f"--pair {':'.join(pair)}: the report tests every condition against {reference!r} "
+                             f"already")
+    reached = best[best.groupby(["condition", "seed"]).generation.transform("max") >= generation]
+    return pd.DataFrame([_compared(reached, c, generation, other, generation) for c, other in pairs],
+                        columns=COMPARED)
 
 
 def voxel_tables(frame, development_end=None, reference=None, development=None, cost_matched=(),
@@ -157,7 +163,7 @@ def voxel_tables(frame, development_end=None, reference=None, development=None, 
                .reindex(index=conditions, columns=list(BEHAVIOURS), fill_value=0))
     table = pd.DataFrame(rows)
     matched = cost_matched_table(frame, best, cost_matched)
-    paired = paired_table(best, pairs, last)
+    paired = paired_table(best, pairs, last, reference)
     # Holm over every test of the report (the table's, the cost-matched and the paired ones): NaN, no test
     tests = [table, matched, paired]
     adjusted = holm(np.concatenate([t.p.to_numpy(float) for t in tests]))
