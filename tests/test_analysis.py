@@ -751,6 +751,10 @@ def test_the_headline_test_records_finished_runs_and_checks_them_against_their_f
     table.to_csv(recorded, index=False, float_format="%.17g")
     with pytest.raises(SystemExit, match="differ.*adult seed 21"):
         module.main([str(study)])
+    before = recorded.read_text()
+    with pytest.raises(SystemExit, match="differ"):
+        module.main([str(study), "--record"])                # and nothing is recorded beside it
+    assert recorded.read_text() == before
 
 
 def test_the_headline_test_on_40_pairs_applies_the_sequential_threshold(monkeypatch, capsys):
