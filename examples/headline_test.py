@@ -135,8 +135,8 @@ def main(argv=None) -> int:
         test = paired_test(a, b)
         verdict = "significant" if test["wilcoxon_p"] < level else "not significant"
         print(f"{label}: muscle0.5 above adult in {test['higher']} of {test['n']} pairs, mean difference "
-              f"{test['mean_difference']:+.1f} m, paired Wilcoxon p = {test['wilcoxon_p']:.3g}: {verdict} at "
-              f"{level:.4g}")
+              f"{test['mean_difference']:+.1f} m ({100 * test['mean_difference'] / a.mean():+.0f} % of adult's "
+              f"{a.mean():.0f} m), paired Wilcoxon p = {test['wilcoxon_p']:.3g}: {verdict} at {level:.4g}")
     return 0
 
 

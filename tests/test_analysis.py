@@ -775,5 +775,7 @@ def test_the_headline_test_on_40_pairs_applies_the_sequential_threshold(monkeypa
     p_all = stats.wilcoxon(adult, muscle).pvalue
     p_rep = stats.wilcoxon(adult[20:], muscle[20:]).pvalue
     assert f"p = {p_all:.3g}" in out[1] and f"p = {p_rep:.3g}" in out[2]
+    gain = 100 * (muscle - adult).mean() / adult.mean()
+    assert f"({gain:+.0f} % of adult's {adult.mean():.0f} m)" in out[1]
     assert ("not significant" in out[1]) == (p_all >= 0.00989) and out[1].endswith("at 0.009892")
     assert ("not significant" in out[2]) == (p_rep >= 0.01) and out[2].endswith("at 0.01")
