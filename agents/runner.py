@@ -412,34 +412,41 @@ def _config_document(config: RunConfig) -> dict:
             "devoevo_gym_version": devoevo_gym.__version__}
 
 
+def check_folder(config: RunConfig, run_dir) -> bool:
+    """Whether ``run_dir`` holds a run (False: none yet); raises :class:`~agents.records.RunFolderError`
+    if it holds one that ``config`` may not resume (another config, solver or dynamics).  Reads only."""
+    run_dir = Path(run_dir)
+    if not (run_dir / records.CONFIG).exists():
+        return False
+    stored, migrated = migrations.read_config(run_dir)      # any older format, as today's
+    older = (f" (the folder is of an older format, read as today's by {', '.join(migrated)}: "
+             f"see agents.migrations)" if migrated else "")
+    settings = robot_of(config.env_id).resolve_solver(config.solver).settings
+    recorded = stored.get("solver_settings")
+    if stored["run"]["solver"] == config.solver and recorded != settings:
+        raise records.RunFolderError(
+            f"{run_dir} was simulated with solver {config.solver!r} = {recorded!r}; {config.solver!r} is "
+            f"now {settings!r}, and a run is never resumed on other physics: start a new folder{older}")
+    dynamics = _dynamics(config)
+    recorded_dynamics = stored.get("dynamics", FIRST_DYNAMICS)      # folders before the record: the first
+    if recorded_dynamics != dynamics:
+        raise records.RunFolderError(
+            f"{run_dir} was simulated with version {recorded_dynamics!r} of {config.env_id}'s dynamics "
+            f"(env kwargs {config.env_kwargs}); this version simulates {dynamics!r}, and a run is never "
+            f"resumed on other physics: start a new folder{older}")
+    if stored["run"] != json.loads(json.dumps(config.to_dict())):
+        diffs = [f"{k}: {stored['run'].get(k)!r} in the folder vs {v!r} now"
+                 for k, v in config.to_dict().items() if stored["run"].get(k) != v]
+        raise records.RunFolderError(
+            f"{run_dir} holds a run with a different config ({'; '.join(diffs)}); "
+            f"use another --out folder or delete this one{older}")
+    return True
+
+
 def _prepare(config: RunConfig, run_dir: Path, dim: int):
     """Check the folder, write or compare the config, load the checkpoint and drop stale records."""
-    config_path = run_dir / records.CONFIG
-    if config_path.exists():
-        stored, migrated = migrations.read_config(run_dir)      # any older format, as today's
-        older = (f" (the folder is of an older format, read as today's by {', '.join(migrated)}: "
-                 f"see agents.migrations)" if migrated else "")
-        settings = robot_of(config.env_id).resolve_solver(config.solver).settings
-        recorded = stored.get("solver_settings")
-        if stored["run"]["solver"] == config.solver and recorded != settings:
-            raise records.RunFolderError(
-                f"{run_dir} was simulated with solver {config.solver!r} = {recorded!r}; {config.solver!r} is "
-                f"now {settings!r}, and a run is never resumed on other physics: start a new folder{older}")
-        dynamics = _dynamics(config)
-        recorded_dynamics = stored.get("dynamics", FIRST_DYNAMICS)      # folders before the record: the first
-        if recorded_dynamics != dynamics:
-            raise records.RunFolderError(
-                f"{run_dir} was simulated with version {recorded_dynamics!r} of {config.env_id}'s dynamics "
-                f"(env kwargs {config.env_kwargs}); this version simulates {dynamics!r}, and a run is never "
-                f"resumed on other physics: start a new folder{older}")
-        if stored["run"] != json.loads(json.dumps(config.to_dict())):
-            diffs = [f"{k}: {stored['run'].get(k)!r} in the folder vs {v!r} now"
-                     for k, v in config.to_dict().items() if stored["run"].get(k) != v]
-            raise records.RunFolderError(
-                f"{run_dir} holds a run with a different config ({'; '.join(diffs)}); "
-                f"use another --out folder or delete this one{older}")
-    else:
-        records.write_json_atomic(config_path, _config_document(config))
+    if not check_folder(config, run_dir):
+        records.write_json_atomic(run_dir / records.CONFIG, _config_document(config))
 
     optimizer = config.make_optimizer(dim)
     checkpoint_path = run_dir / records.CHECKPOINT
