@@ -18,7 +18,7 @@ from agents.base import mirror
 from agents.cli import main as cli_main
 from agents.executors import cohorts, run_many
 from agents.mu_lambda import MuLambdaES
-from agents.runner import RunConfig, run_cohort, run_evolution, run_state
+from agents.runner import RunConfig, check_folder, run_cohort, run_evolution, run_state
 
 # short episodes (settling + 2.6 s of gait) keep these tests quick
 FAST = {"episode_time": 12.0}
@@ -288,6 +288,22 @@ def _old_layout(document: dict, version: int) -> dict:
         old["run"] = {k: v for k, v in old["run"].items() if k not in ("solver", "adult_reevaluation")}
         old["run"]["schedule"] = old["run"]["schedule"].removeprefix("linear-")   # its name then
     return old
+
+
+def test_a_run_copied_elsewhere_resumes_to_the_same_records(tmp_path, monkeypatch):
+    """A run killed part-way, its folder copied to another place (another machine, a commit under
+    studies/), resumes there to the records of an uninterrupted run, bit for bit."""
+    import shutil
+
+    config = fast_config()
+    reference = read(run_evolution(config, tmp_path / "whole" / "seed_0001"))
+    first = _interrupted(config, tmp_path / "machine-1" / "seed_0001", monkeypatch)
+    moved = tmp_path / "machine-2" / "seed_0001"
+    shutil.copytree(first, moved)
+    shutil.rmtree(tmp_path / "machine-1")
+    assert check_folder(config, moved) and run_state(moved)["checkpointed"] == 2
+    run_evolution(config, moved)
+    pd.testing.assert_frame_equal(reference, read(moved))
 
 
 @pytest.mark.parametrize("version", [0, 1, 2])
