@@ -185,6 +185,7 @@ class Evaluator:
         if missing:
             raise ValueError(f"{self.config.env_id}: the gait env's info lacks {missing}, which the records "
                              f"hold for every member (a gait env's robot declares them in gait_info_keys)")
+        info = {name: info[name] for name, _ in records.INFO_COLUMNS}     # the per-member arrays
         return np.asarray(fitness, dtype=np.float64), info, env.morphology
 
     def close(self):

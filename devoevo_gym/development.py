@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import abc
 import math
+import numbers
 import re
 from dataclasses import dataclass
 
@@ -124,17 +125,26 @@ def _progress(generation: int, length: int) -> float:
     return min(1.0, (generation - 1) / (length - 1))
 
 
-def _check_start(name, start):
-    if not (isinstance(start, (int, float)) and math.isfinite(start)):
+def _check_start(name, start) -> float:
+    """``start`` as a float (numpy scalars too), or a ValueError."""
+    if isinstance(start, (bool, np.bool_)) or not isinstance(start, numbers.Real) or not math.isfinite(start):
         raise ValueError(f"{name} start value must be a finite number, got {start!r}")
     if name == "gravity" and start < 0 or name != "gravity" and start <= 0:
         bound = ">= 0" if name == "gravity" else "> 0"
         raise ValueError(f"{name} start value must be {bound}, got {start}")
+    return float(start)
 
 
-def _check_length(length):
-    if isinstance(length, bool) or not isinstance(length, int) or length < 0:
+def _check_reaches_adult(s0: float, what: str) -> None:
+    """A linear path from ``s0`` must end at the adult's 1 exactly (1e17 + (1 - 1e17) is 0)."""
+    if s0 + (1.0 - s0) != 1.0:
+        raise ValueError(f"{what} is too far from the adult (1) for its path to end there in floating point")
+
+
+def _check_length(length) -> int:
+    if isinstance(length, (bool, np.bool_)) or not isinstance(length, numbers.Integral) or length < 0:
         raise ValueError(f"development length must be an integer >= 0 generations, got {length!r}")
+    return int(length)
 
 
 class Adult(Schedule):
@@ -170,8 +180,14 @@ class _Alone(Schedule):
 
     def __post_init__(self):
         _check_characteristic(self.characteristic)
-        _check_start(self.characteristic, self.start)
-        _check_length(self.length)
+        object.__setattr__(self, "start", _check_start(self.characteristic, self.start))
+        object.__setattr__(self, "length", _check_length(self.length))
+        _check_reaches_adult(self._path_start, f"{self.characteristic} start value {self.start!r}")
+
+    @property
+    def _path_start(self) -> float:
+        """The start of the linear path that the schedule follows."""
+        return self.start
 
 
 @dataclass(frozen=True, eq=False)
@@ -195,6 +211,10 @@ class MusclePath(_Alone):
     def start_size(self) -> float:
         """The size parameter s at generation 1."""
         return float(self.start) ** (1.0 / self.exponent)
+
+    @property
+    def _path_start(self) -> float:
+        return self.start_size
 
     def coefficients(self, generation):
         s0 = self.start_size
@@ -240,7 +260,7 @@ class Fixed(Schedule):
 
     def __post_init__(self):
         _check_characteristic(self.characteristic)
-        _check_start(self.characteristic, self.value)
+        object.__setattr__(self, "value", _check_start(self.characteristic, self.value))
 
     def coefficients(self, generation):
         return {self.characteristic: float(self.value)}
@@ -262,8 +282,9 @@ class MuscleModel(Schedule):
     length: int = DEFAULT_LENGTH
 
     def __post_init__(self):
-        _check_start("size", self.start_size)
-        _check_length(self.length)
+        object.__setattr__(self, "start_size", _check_start("size", self.start_size))
+        object.__setattr__(self, "length", _check_length(self.length))
+        _check_reaches_adult(self.start_size, f"muscle start size {self.start_size!r}")
 
     def coefficients(self, generation):
         s = self.start_size + (1.0 - self.start_size) * _progress(generation, self.length)
@@ -289,9 +310,11 @@ class EvoDevo(Schedule):
     start_size: float
 
     def __post_init__(self):
-        if not (isinstance(self.start_size, (int, float)) and not isinstance(self.start_size, bool)
-                and math.isfinite(self.start_size) and self.start_size > 0):
+        s = self.start_size
+        if (isinstance(s, (bool, np.bool_)) or not isinstance(s, numbers.Real)
+                or not (math.isfinite(s) and s > 0)):
             raise ValueError(f"evo-devo takes a start size > 0, e.g. evo-devo:0.5, got {self.start_size!r}")
+        object.__setattr__(self, "start_size", float(s))
 
     def coefficients(self, generation):
         return {}

@@ -7,6 +7,9 @@ from dataclasses import astuple, dataclass
 
 import numpy as np
 
+FLOAT32_TINY = float(np.finfo(np.float32).tiny)
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
 
 @dataclass(frozen=True)
 class Morphology:
@@ -25,15 +28,18 @@ class Morphology:
     gravity: float = 1.0
 
     def __post_init__(self):
-        for name in ("size", "stiffness", "mass"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float, np.floating, np.integer)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"Morphology {name} must be a finite number > 0, got {value!r}")
-        g = self.gravity
-        if not (isinstance(g, (int, float, np.floating, np.integer)) and math.isfinite(g) and g >= 0):
-            raise ValueError(f"Morphology gravity must be a finite number >= 0, got {g!r}")
         for name in ("size", "stiffness", "mass", "gravity"):
-            object.__setattr__(self, name, float(getattr(self, name)))
+            value = getattr(self, name)
+            low = "> 0" if name != "gravity" else ">= 0"
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.floating, np.integer)):
+                raise ValueError(f"Morphology {name} must be a number {low}, got {value!r}")
+            if not (math.isfinite(value) and (value > 0 or (name == "gravity" and value == 0))):
+                raise ValueError(f"Morphology {name} must be a finite number {low}, got {value!r}")
+            # observations are float32: a coefficient must survive the cast, as itself and not 0 or inf
+            if not FLOAT32_TINY <= value <= FLOAT32_MAX and value != 0:
+                raise ValueError(f"Morphology {name} {value!r} lies outside float32's normal range "
+                                 f"({FLOAT32_TINY:.3g}..{FLOAT32_MAX:.3g}); coefficients are relative to the adult")
+            object.__setattr__(self, name, float(value))
 
     def as_array(self) -> np.ndarray:
         """(4,) float32 array: size, stiffness, mass, gravity."""
@@ -44,18 +50,22 @@ class Morphology:
         """Accept a Morphology, a mapping of coefficients, or a 4-sequence."""
         if isinstance(value, Morphology):
             return value
+        if isinstance(value, (str, bytes)):
+            raise ValueError(f"cannot make a Morphology from the string {value!r}: give a Morphology, a dict "
+                             "of coefficients or 4 numbers (size, stiffness, mass, gravity)")
         if isinstance(value, dict):
             unknown = set(value) - {"size", "stiffness", "mass", "gravity"}
             if unknown:
                 raise ValueError(f"unknown morphology coefficients {sorted(unknown)}")
             return cls(**value)
         try:
-            values = [float(v) for v in value]
+            values = list(value)
         except TypeError:
-            raise ValueError(f"cannot make a Morphology from {value!r}") from None
+            raise ValueError(f"cannot make a Morphology from {value!r}: give a Morphology, a dict of "
+                             "coefficients or 4 numbers (size, stiffness, mass, gravity)") from None
         if len(values) != 4:
             raise ValueError(f"a morphology has 4 coefficients (size, stiffness, mass, gravity), got {len(values)}")
-        return cls(*values)
+        return cls(*[v.item() if isinstance(v, np.generic) else v for v in values])
 
 
 ADULT = Morphology()

@@ -177,6 +177,7 @@ def record_gait(genotype, path, *, morphology=None, seed: int = 0, env_id="DevoE
     try:
         if morphology is not None:
             env.unwrapped.set_morphology(morphology)
+        env.unwrapped.keep_frames = True
         env.reset(seed=seed)
         _, _, _, _, info = env.step(np.asarray(genotype, dtype=np.float32))
         save_video(env.unwrapped.episode_frames, path, fps=fps)

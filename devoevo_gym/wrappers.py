@@ -6,14 +6,15 @@ import gymnasium as gym
 import numpy as np
 
 from devoevo_gym.development import Schedule, parse_generational
+from devoevo_gym.envs.base import check_count
 
 
 class _ScheduleState:
     """The schedule, the generation and the episode count of both wrappers."""
 
     def _init_schedule(self, schedule, episodes_per_generation, generation):
-        if episodes_per_generation is not None and int(episodes_per_generation) < 1:
-            raise ValueError(f"episodes_per_generation must be >= 1, got {episodes_per_generation}")
+        if episodes_per_generation is not None:
+            episodes_per_generation = check_count(episodes_per_generation, "episodes_per_generation")
         self.schedule: Schedule = parse_generational(schedule, f"{type(self).__name__}")
         self.episodes_per_generation = episodes_per_generation
         self._episodes = 0

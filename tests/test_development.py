@@ -133,6 +133,7 @@ def test_linear_and_paper_spellings_are_kept_apart():
     ("linear-mass:-1", "> 0"), ("linear-size:0.5@1.5", "not an integer"),
     ("fixed-mass", "fixed-CHARACTERISTIC:VALUE"), ("fixed-mass:0.1@50", "no length"),
     ("fixed-muscle:0.5", "fixed-CHARACTERISTIC"), ("fixed-mass:0", "> 0"), ("fixed-mass:x", "not a number"),
+    ("size:1e17", "too far from the adult"), ("muscle:1e20@3", "too far from the adult"),    # 1e17 + (1 - 1e17) = 0
 ])
 def test_malformed_schedules(text, message):
     with pytest.raises(ValueError, match=message):
@@ -170,6 +171,18 @@ def test_bad_generations():
     for bad in (0, -1, 1.5, True):
         with pytest.raises(ValueError):
             Adult()(bad)
+
+
+def test_numbers_of_numpy_are_numbers_and_nothing_is_rounded():
+    assert MuscleModel(np.float32(0.5), np.int64(10)) == MuscleModel(0.5, 10)
+    assert Linear("size", np.float64(0.5), np.int32(10)).spec == "linear-size:0.5@10"
+    for bad in (dict(start_size=True), dict(start_size=0.5, length=2.5), dict(start_size=0.5, length=True)):
+        with pytest.raises(ValueError):
+            MuscleModel(**bad)
+    env = gym.make("DevoEvo/StarfishGait-v0")
+    for bad in (1.5, 0, "2", True):
+        with pytest.raises(ValueError, match="episodes_per_generation"):
+            MorphologySchedule(env, "muscle:0.5@10", episodes_per_generation=bad)
 
 
 def test_wrapper_inside_a_gym_make_stack():

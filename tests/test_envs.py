@@ -169,6 +169,8 @@ def test_gait_env_rejects_bad_actions(bad, message):
 @pytest.mark.parametrize("kwargs, message", [
     (dict(size=0), "size"), (dict(size=-1), "size"), (dict(stiffness=0), "stiffness"),
     (dict(mass=-0.5), "mass"), (dict(mass=float("nan")), "mass"), (dict(gravity=-1), "gravity"),
+    (dict(size=True), "size"), (dict(mass="1"), "mass"),
+    (dict(mass=1e300), "float32"), (dict(stiffness=1e-300), "float32"),    # would observe as inf or 0
 ])
 def test_bad_morphologies_are_rejected(kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -176,6 +178,75 @@ def test_bad_morphologies_are_rejected(kwargs, message):
     env = gym.make(GAIT)
     with pytest.raises(ValueError):
         env.unwrapped.set_morphology(kwargs)
+
+
+def test_actions_must_be_real_numbers():
+    env = gym.make(GAIT, episode_time=9.5)
+    env.reset(seed=0)
+    for bad in (np.array(["0.5"] * 24), np.full(24, 0.5 + 0.5j), [None] * 24):
+        with pytest.raises(ValueError, match="real numbers"):
+            env.step(bad)
+    closed = gym.make(CLOSED)
+    closed.reset(seed=0)
+    with pytest.raises(ValueError, match="real numbers"):
+        closed.step(np.array(["0"] * 12))
+
+
+def test_morphologies_are_set_as_given_or_refused():
+    vec = gym.make_vec(GAIT, num_envs=4).unwrapped
+    half = Morphology(size=0.5)
+    vec.set_morphology(half, indices=np.array([True, False, True, False]))      # a mask, not [1, 0, 1, 0]
+    assert [m.size for m in vec._pending] == [0.5, 1.0, 0.5, 1.0]
+    vec.set_morphology(np.full((2, 4), 2.0), indices=[1, 3])                     # one row a sub-env
+    assert [m.mass for m in vec._pending] == [1.0, 2.0, 1.0, 2.0]
+    vec.set_morphology(list(half.as_array()))                                    # numpy scalars: one morphology
+    assert vec._pending == [half] * 4
+    for indices, message in (([0.9, 2.9], "integers or a boolean mask"), (np.array([True, False]), "4 values"),
+                             ([4], "out of range")):
+        with pytest.raises(ValueError, match=message):
+            vec.set_morphology(half, indices=indices)
+    for bad in ("1234", "adult", 5):
+        with pytest.raises(ValueError, match="a Morphology, a dict"):
+            vec.set_morphology(bad)
+    with pytest.raises(ValueError, match="seed must be an integer"):
+        vec.reset(seed=1.5)
+    for n in (2.7, "2", True, 0):
+        with pytest.raises(ValueError, match="num_envs"):
+            gym.make_vec(GAIT, num_envs=n)
+    with pytest.raises(ValueError, match="motor_noise"):
+        gym.make(GAIT, motor_noise="False")
+    # numpy scalars are numbers like any other
+    assert gym.make(GAIT, episode_time=np.int64(20)).unwrapped.robot.gait_steps == 4000
+    assert gym.make(GAIT, growth_start_size=np.float32(0.5)).unwrapped.robot.growth_start_size == 0.5
+
+
+def test_envs_own_their_spaces():
+    """Seeding one env's space leaves another's samples alone (Gymnasium seeds spaces per env)."""
+    for env_id in (GAIT, CLOSED, "DevoEvo/VoxelGait-v1"):
+        a, b = gym.make(env_id), gym.make(env_id)
+        assert a.action_space is not b.action_space and a.observation_space is not b.observation_space
+        a.action_space.seed(1)
+        first = a.action_space.sample()
+        a.action_space.seed(1)
+        b.action_space.seed(2)
+        b.action_space.sample()
+        assert np.array_equal(a.action_space.sample(), first)
+    vec = gym.make_vec(GAIT, num_envs=2)
+    assert vec.single_action_space is not gym.make(GAIT).action_space
+
+
+def test_gait_env_keeps_one_frame_unless_asked_for_all(rng):
+    env = gym.make(GAIT, render_mode="rgb_array", episode_time=10.0)
+    env.reset(seed=0)
+    genotype = rng.random(sf.N_GENES).astype(np.float32)
+    env.step(genotype)
+    last = env.render()
+    assert env.unwrapped.episode_frames == [] and last.shape == (400, 640, 3)
+    env.unwrapped.keep_frames = True
+    env.reset(seed=0)
+    env.step(genotype)
+    frames = env.unwrapped.episode_frames
+    assert len(frames) > 5 and np.array_equal(frames[-1], last) and env.render() is frames[-1]
 
 
 def test_closed_loop_episode(rng):
@@ -193,6 +264,14 @@ def test_closed_loop_episode(rng):
     assert truncated and not terminated and steps == 1012
     assert total == pytest.approx(env.unwrapped.state.x[0] - x, abs=1e-6)
     assert obs[435] == pytest.approx(1.0)
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.zeros(12, np.float32))
+    # an episode that ended by divergence is over too
+    env.reset(seed=0)
+    env.unwrapped.world.vel[0, 5, 0] = np.nan
+    assert env.step(np.zeros(12, np.float32))[2]
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.zeros(12, np.float32))
 
 
 def test_closed_loop_rejects_nan_and_clips_out_of_box():
@@ -248,8 +327,16 @@ def test_closed_loop_vector_env_gives_the_single_envs_info(env_id, frame_skip, m
     for _ in range(4):                                       # crosses an autoreset
         actions = rng.uniform(-1, 1, (n,) + vec.single_action_space.shape).astype(np.float32)
         _, _, vterm, vtrunc, vinfo = vec.step(actions)
-        keys = {k for k in vinfo if not k.startswith("_")} - {"final_obs"}
+        keys = {k for k in vinfo if not k.startswith("_")} - {"final_obs", "final_info"}
         assert keys == {"distance", "revolutions", "diverged"}
+        ended = vterm | vtrunc
+        if mode == "SameStep" and ended.any():
+            # Gymnasium's layout: the ended lanes' info, masked, beside the top-level arrays
+            final = vinfo["final_info"]
+            assert (vinfo["_final_info"] == ended).all()
+            assert all((final["_" + k] == ended).all() and (final[k] == vinfo[k]).all() for k in keys)
+        else:
+            assert "final_info" not in vinfo
         for i, e in enumerate(singles):
             if done[i] and mode == "NextStep":
                 e.reset()                                    # the vector env's lane restarts: no step

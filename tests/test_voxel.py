@@ -472,6 +472,7 @@ def test_the_voxelyze_model_through_the_gait_envs_and_the_runner(tmp_path):
         assert fitness[lane] == direct["fitness"][0] and info["revolutions"][lane] == direct["revolutions"][0]
     # rendered: a frame every 50 ms of the 10 s after settling, and the same fitness
     single = gym.make("DevoEvo/VoxelGait-v0", model="voxelyze", render_mode="rgb_array")
+    single.unwrapped.keep_frames = True
     single.reset(seed=0)
     rest = single.render()
     assert single.step(g[0])[1] == fitness[0]
@@ -483,6 +484,16 @@ def test_the_voxelyze_model_through_the_gait_envs_and_the_runner(tmp_path):
     assert (p.mass_factor, p.young, p.gravity) == (0.1, 1e7, -9.81 * 0.5)
     with pytest.raises(ValueError, match="not size"):
         voxel.voxelyze_params(Morphology(size=0.5))
+    # ... refused where it is set, not at the next step; and an episode of hours is refused
+    with pytest.raises(ValueError, match="not size"):
+        gym.make("DevoEvo/VoxelGait-v1", morphology=Morphology(size=0.5))
+    with pytest.raises(ValueError, match="not size"):
+        gym.make_vec("DevoEvo/VoxelGait-v1", num_envs=2).unwrapped.set_morphology(Morphology(size=0.5), indices=[1])
+    with pytest.raises(ValueError, match="voxelyze steps an episode"):
+        single.unwrapped.set_morphology(Morphology(mass=1e-6))
+    single.unwrapped.set_morphology(Morphology(mass=1e-3))                # slow (1.3 M steps), allowed
+    with pytest.warns(UserWarning, match="mass below 0.1 lies outside"):
+        voxel._warn_outside_validated_range(Morphology(mass=0.05))
     with pytest.raises(ValueError, match="lattice model only"):
         gym.make("DevoEvo/VoxelGait-v0", model="voxelyze", solver="paper")
     with pytest.raises(ValueError, match="unknown voxel model"):

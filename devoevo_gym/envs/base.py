@@ -13,7 +13,9 @@ logic is written once for a batch of lanes; the single env is its one-lane case.
 
 from __future__ import annotations
 
+import copy
 import math
+import numbers
 
 import gymnasium as gym
 import numpy as np
@@ -26,7 +28,10 @@ from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import World
 from devoevo_gym.robots.base import DIVERGED_REWARD, Robot, diverged_lanes, new_key
 
-MORPHOLOGY_SPACE = spaces.Box(0.0, np.inf, (4,), np.float32)
+def morphology_space() -> spaces.Box:
+    """The gait envs' observation: the episode's morphology coefficients (a new space for each
+    env, so that seeding one env's space does not change another's samples)."""
+    return spaces.Box(0.0, np.inf, (4,), np.float32)
 
 
 def check_action_array(action, shape, what):
@@ -34,13 +39,19 @@ def check_action_array(action, shape, what):
     a = np.asarray(action)
     if a.shape != shape:
         raise ValueError(f"{what}: expected an action of shape {shape}, got {a.shape}")
-    try:
-        a = a.astype(np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what}: actions must be numbers, got dtype {np.asarray(action).dtype}") from None
+    if a.dtype.kind not in "biuf":
+        raise ValueError(f"{what}: actions must be real numbers, got an array of dtype {a.dtype}")
+    a = a.astype(np.float64)
     if not np.isfinite(a).all():
         raise ValueError(f"{what}: action contains NaN or inf")
     return a
+
+
+def check_count(value, name: str, low: int = 1) -> int:
+    """``value`` as an int >= ``low``, or a ValueError: no silent rounding of 2.7 or "2", no bools."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
 
 
 def check_frame_skip(frame_skip) -> int:
@@ -99,13 +110,13 @@ class _SingleRobotEnv(_RobotView, gym.Env):
             raise ValueError(f"unknown render_mode {render_mode!r}; use one of {self.metadata['render_modes']}")
         self.robot = robot
         self.render_mode = render_mode
-        self._pending = Morphology.coerce(morphology) if morphology is not None else Morphology()
+        self._pending = robot.check_morphology(morphology if morphology is not None else Morphology())
         self.morphology = self._pending
         self._viewer = HumanViewer(self.metadata["render_fps"]) if render_mode == "human" else None
 
     def set_morphology(self, morphology) -> None:
         """Use ``morphology`` from the next reset on."""
-        self._pending = Morphology.coerce(morphology)
+        self._pending = self.robot.check_morphology(morphology)
 
     def _start_episode(self, seed):
         super().reset(seed=seed)
@@ -120,11 +131,9 @@ class _RobotVectorEnv(_RobotView, VectorEnv):
     """Seeding and morphology bookkeeping of the vector envs."""
 
     def __init__(self, robot: Robot, num_envs: int, morphology=None):
-        if int(num_envs) < 1:
-            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.robot = robot
-        self.num_envs = int(num_envs)
-        adult = Morphology.coerce(morphology) if morphology is not None else Morphology()
+        self.num_envs = check_count(num_envs, "num_envs")
+        adult = robot.check_morphology(morphology if morphology is not None else Morphology())
         self._pending = [adult] * self.num_envs
         self.morphologies = list(self._pending)
         self._rngs = [seeding.np_random()[0] for _ in range(self.num_envs)]
@@ -132,31 +141,54 @@ class _RobotVectorEnv(_RobotView, VectorEnv):
     def set_morphology(self, morphology, indices=None) -> None:
         """Use ``morphology`` for the sub-envs ``indices`` (default all) from their next reset.
 
-        ``morphology`` may also be a sequence of morphologies, one per index.
+        ``indices``: integers, or a boolean mask of ``num_envs`` values.  ``morphology`` may also
+        be one morphology per index: a sequence of them, or an (len(indices), 4) array (the
+        observations' layout).
         """
-        idx = range(self.num_envs) if indices is None else np.atleast_1d(indices)
-        idx = [int(i) for i in idx]
-        for i in idx:
-            if not 0 <= i < self.num_envs:
-                raise ValueError(f"sub-env index {i} out of range [0, {self.num_envs})")
-        if isinstance(morphology, (list, tuple)) and morphology and not isinstance(morphology[0], (int, float)):
+        idx = self._indices(indices)
+        if self._one_per_index(morphology):
             if len(morphology) != len(idx):
                 raise ValueError(f"got {len(morphology)} morphologies for {len(idx)} sub-envs")
-            values = [Morphology.coerce(m) for m in morphology]
+            values = [self.robot.check_morphology(m) for m in morphology]
         else:
-            values = [Morphology.coerce(morphology)] * len(idx)
+            values = [self.robot.check_morphology(morphology)] * len(idx)
         for i, m in zip(idx, values):
             self._pending[i] = m
+
+    def _indices(self, indices) -> list:
+        if indices is None:
+            return list(range(self.num_envs))
+        idx = np.atleast_1d(np.asarray(indices))
+        if idx.dtype == bool:
+            if idx.shape != (self.num_envs,):
+                raise ValueError(f"a boolean mask of sub-envs needs {self.num_envs} values, got shape {idx.shape}")
+            return np.flatnonzero(idx).tolist()
+        if idx.ndim != 1 or idx.dtype.kind not in "iu":
+            raise ValueError(f"sub-env indices must be integers or a boolean mask, got {indices!r}")
+        for i in idx.tolist():
+            if not 0 <= i < self.num_envs:
+                raise ValueError(f"sub-env index {i} out of range [0, {self.num_envs})")
+        return idx.tolist()
+
+    @staticmethod
+    def _one_per_index(morphology) -> bool:
+        """Whether ``morphology`` holds one morphology per index rather than being one."""
+        if isinstance(morphology, np.ndarray):
+            return morphology.ndim == 2
+        return (isinstance(morphology, (list, tuple)) and len(morphology) > 0
+                and not isinstance(morphology[0], numbers.Real))
 
     def _seed(self, seed):
         if seed is None:
             return
-        if isinstance(seed, (int, np.integer)):
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
             seeds = [int(seed) + i for i in range(self.num_envs)]
-        else:
+        elif isinstance(seed, (list, tuple, np.ndarray)):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"expected {self.num_envs} seeds, got {len(seeds)}")
+        else:
+            raise ValueError(f"seed must be an integer or one integer per sub-env, got {seed!r}")
         self._rngs = [seeding.np_random(s)[0] for s in seeds]
 
     def _observations(self):
@@ -181,14 +213,19 @@ class GaitEnv(_SingleRobotEnv):
     def __init__(self, robot: Robot, morphology=None, render_mode=None):
         self.metadata = dict(self.metadata, render_fps=robot.render_fps)
         super().__init__(robot, morphology, render_mode)
-        self.observation_space = MORPHOLOGY_SPACE
-        self.action_space = robot.genotype_space
+        self.observation_space = morphology_space()
+        self.action_space = copy.deepcopy(robot.genotype_space)
         self._key = None
+        self._last_frame = None
+        #: True: ``episode_frames`` keeps every frame of the last episode (for videos; a 60 s
+        #: starfish episode is ~1 GB of frames), False: only the last, for ``render()``
+        self.keep_frames = False
         self.episode_frames = []
 
     def reset(self, *, seed=None, options=None):
         self._start_episode(seed)
         self._key = new_key(self.np_random)
+        self._last_frame = None
         self.episode_frames = []
         return self.morphology.as_array(), {}
 
@@ -201,10 +238,11 @@ class GaitEnv(_SingleRobotEnv):
             self.episode_frames = []
 
             def on_frame(world):
-                frame = self.robot.draw(world)
-                self.episode_frames.append(frame)
+                self._last_frame = self.robot.draw(world)
+                if self.keep_frames:
+                    self.episode_frames.append(self._last_frame)
                 if self._viewer is not None:
-                    self._viewer.show(frame)
+                    self._viewer.show(self._last_frame)
 
         result = self.robot.run_gaits([self.morphology], genotype[None], np.array([self._key]), on_frame)
         self._key = None    # one step per episode
@@ -214,8 +252,8 @@ class GaitEnv(_SingleRobotEnv):
     def render(self):
         """The episode's last frame; before any, the robot at rest."""
         if self.render_mode == "rgb_array":
-            if self.episode_frames:
-                return self.episode_frames[-1]
+            if self._last_frame is not None:
+                return self._last_frame
             return self.robot.draw(self.robot.rest_world(self.morphology))
         return None
 
@@ -227,7 +265,8 @@ class GaitVectorEnv(_RobotVectorEnv):
     and is reset in the same step (``AutoresetMode.SAME_STEP``): call
     ``reset(seed=...)`` once, then ``step(genotypes)`` once per generation.
     ``infos`` holds the robot's gait ``info`` arrays (with Gymnasium's ``_key``
-    masks) and ``final_obs``, the morphology each genotype was evaluated on.
+    masks), ``final_obs``, the morphology each genotype was evaluated on, and
+    ``final_info``, the same ``info`` arrays, as Gymnasium's same-step autoreset gives them.
     Sub-env i of ``reset(seed=s)`` reproduces a single env reset with seed s+i.
     """
 
@@ -240,9 +279,9 @@ class GaitVectorEnv(_RobotVectorEnv):
         super().__init__(robot, num_envs, morphology)
         self.metadata = dict(self.metadata, render_fps=robot.render_fps)
         self.render_mode = None
-        self.single_observation_space = MORPHOLOGY_SPACE
-        self.single_action_space = robot.genotype_space
-        self.observation_space = batch_space(MORPHOLOGY_SPACE, self.num_envs)
+        self.single_observation_space = morphology_space()
+        self.single_action_space = copy.deepcopy(robot.genotype_space)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._keys = None
 
@@ -262,9 +301,11 @@ class GaitVectorEnv(_RobotVectorEnv):
         result = self.robot.run_gaits(self.morphologies, genotypes, self._keys)
         n = self.num_envs
         infos = result.info()
-        infos["final_obs"] = self._observations()
         for k in list(infos):
             infos["_" + k] = np.ones(n, dtype=bool)
+        infos["final_info"] = dict(infos)
+        infos["final_obs"] = self._observations()
+        infos["_final_info"] = infos["_final_obs"] = np.ones(n, dtype=bool)
         self._start_episodes()
         return (self._observations(), result.fitness.astype(np.float64),
                 np.ones(n, dtype=bool), np.zeros(n, dtype=bool), infos)
@@ -374,13 +415,15 @@ class ClosedLoopEnv(_ClosedLoopLanes, _SingleRobotEnv):
     def __init__(self, robot: Robot, morphology=None, frame_skip: int = 10, render_mode=None):
         self.robot = robot                      # _init_lanes reads it
         self.observation_space = self._init_lanes(frame_skip)
-        self.action_space = robot.command_space
+        self.action_space = copy.deepcopy(robot.command_space)
+        self._ended = False
         self.metadata = dict(self.metadata, render_fps=max(1, round(1 / (self.frame_skip * robot.dt))))
         _SingleRobotEnv.__init__(self, robot, morphology, render_mode)
 
     def reset(self, *, seed=None, options=None):
         self._start_episode(seed)
         obs = self._start_world([self.morphology], [self.np_random])
+        self._ended = False
         if self.render_mode == "human":
             self.render()
         return obs[0], {}
@@ -388,10 +431,11 @@ class ClosedLoopEnv(_ClosedLoopLanes, _SingleRobotEnv):
     def step(self, action):
         if self.world is None:
             raise RuntimeError("call reset() before step()")
-        if self.state.elapsed[0] >= self.robot.episode_steps:
+        if self._ended:
             raise RuntimeError("the episode is over: call reset()")
         command = check_action_array(action, self.action_space.shape, type(self).__name__)
         obs, reward, terminated, truncated = self._advance(command[None], self._NO_RESET)
+        self._ended = bool(terminated[0] or truncated[0])
         info = {k: v[0].item() for k, v in self._info(terminated).items()}
         if self.render_mode == "human":
             self.render()
@@ -419,7 +463,8 @@ class ClosedLoopVectorEnv(_ClosedLoopLanes, _RobotVectorEnv):
     ``autoreset_mode``: ``NEXT_STEP`` (Gymnasium's default; the next step
     resets it and ignores its action) or ``SAME_STEP`` (reset at once; the
     last observation is in ``infos["final_obs"]``, as Stable-Baselines3
-    expects, and ``infos`` holds the ended episode's last ``info``).
+    expects; ``infos`` holds the ended episode's last ``info``, and
+    ``infos["final_info"]`` the same for the lanes that ended, as in Gymnasium).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50, "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -437,7 +482,7 @@ class ClosedLoopVectorEnv(_ClosedLoopLanes, _RobotVectorEnv):
         self.metadata = dict(self.metadata, autoreset_mode=autoreset_mode)
         self.render_mode = render_mode
         self.single_observation_space = single_observation_space
-        self.single_action_space = robot.command_space
+        self.single_action_space = copy.deepcopy(robot.command_space)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
@@ -476,6 +521,10 @@ class ClosedLoopVectorEnv(_ClosedLoopLanes, _RobotVectorEnv):
             if ended.any():
                 infos["final_obs"] = obs.copy()
                 infos["_final_obs"] = ended.copy()
+                # Gymnasium's layout: the ended episodes' info, masked by the lanes that ended
+                infos["final_info"] = {k: (ended.copy() if k.startswith("_") else v.copy())
+                                       for k, v in infos.items() if k not in ("final_obs", "_final_obs")}
+                infos["_final_info"] = ended.copy()
                 self._restart(np.flatnonzero(ended), obs)
         else:
             self._autoreset = ended

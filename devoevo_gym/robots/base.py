@@ -34,6 +34,8 @@ from typing import ClassVar
 import numpy as np
 from gymnasium import spaces
 
+from devoevo_gym.morphology import Morphology
+
 DIVERGED_REWARD = 0.0               # reward of an episode whose simulation blew up
 MAX_COORDINATE = 1e6                # |position| beyond this (m) counts as diverged
 
@@ -155,8 +157,16 @@ class Robot(ABC):
         return FIRST_DYNAMICS
 
     def __init__(self, solver=None, motor_noise: bool = True):
+        if not isinstance(motor_noise, (bool, np.bool_)):
+            raise ValueError(f"motor_noise must be True or False, got {motor_noise!r}")
         self.solver = self.resolve_solver(solver)
         self.motor_noise = bool(motor_noise) and type(self).motor_noise
+
+    def check_morphology(self, morphology):
+        """``morphology`` as the :class:`~devoevo_gym.Morphology` the envs will simulate, or a
+        ValueError if this robot cannot simulate it: envs call it when a morphology is set, so that
+        bad input fails there, not deep in a later ``step``."""
+        return Morphology.coerce(morphology)
 
     # --- the simulation --------------------------------------------------------
     @property

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import warnings
 from functools import lru_cache
 
@@ -268,10 +269,11 @@ def _warn_outside_validated_range(morphology: Morphology) -> None:
 
 def episode_steps(episode_time: float) -> int:
     """Physics steps of an episode of ``episode_time`` seconds (settling included)."""
-    if not (isinstance(episode_time, (int, float)) and math.isfinite(episode_time)) or episode_time <= SETTLE_TIME:
+    if (isinstance(episode_time, (bool, np.bool_)) or not isinstance(episode_time, numbers.Real)
+            or not math.isfinite(episode_time) or episode_time <= SETTLE_TIME):
         raise ValueError(f"episode_time must be a number of seconds > the settling time "
                          f"{SETTLE_TIME:.2f} s, got {episode_time!r}")
-    return round(episode_time / DT)
+    return round(float(episode_time) / DT)
 
 
 def growth_size(t: float, start, end):
@@ -320,7 +322,8 @@ def run_gaits(world: World, genotypes, on_frame=None, steps: int = EPISODE_STEPS
 def _check_growth(size):
     if size is None:
         return None
-    if not (isinstance(size, (int, float)) and math.isfinite(size) and size > 0):
+    if (isinstance(size, (bool, np.bool_)) or not isinstance(size, numbers.Real)
+            or not (math.isfinite(size) and size > 0)):
         raise ValueError(f"growth_start_size must be a finite number > 0, got {size!r}")
     return float(size)
 

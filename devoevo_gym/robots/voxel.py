@@ -43,6 +43,7 @@ in his order).  ``"evo"``: sizes then phases (24 + 48 genes).
 from __future__ import annotations
 
 import itertools
+import warnings
 
 import numpy as np
 from gymnasium import spaces
@@ -401,6 +402,22 @@ MODELS = ("lattice", "voxelyze")
 #: each model's dynamics version (Robot.dynamics): the voxelyze port's lane loops vectorise since
 #: version 2, with acos and sin within 1-2 ulp of libm's, so that its runs of version 1 are not resumed
 DYNAMICS = {"lattice": "1", "voxelyze": "2"}
+#: each coefficient's range over which the voxel models are checked (docs/physics/voxel_validation.md
+#: for the lattice, docs/voxelyze.md sections 8-12 against the real Voxelyze, at masses 1, 0.25 and
+#: 0.1); outside it, the envs warn
+VALIDATED_RANGE = {"stiffness": (1.0, 1.0), "mass": (0.1, 1.0), "gravity": (1.0, 1.0)}
+#: the voxelyze model's step follows sqrt(mass / stiffness): an episode of more steps than this
+#: (~240 adult evaluations; mass ~3e-5) is refused, not left to run for hours
+MAX_VOXELYZE_STEPS = 10_000_000
+
+
+def _warn_outside_validated_range(morphology: Morphology) -> None:
+    for name, (low, high) in VALIDATED_RANGE.items():
+        value = getattr(morphology, name)
+        if not low <= value <= high:
+            side = f"below {low:g}" if value < low else f"above {high:g}"
+            warnings.warn(f"voxel robot {name} {side} lies outside the range its physics is checked for "
+                          f"({low:g}..{high:g}): results may be numerical artefacts", stacklevel=3)
 
 
 def voxelyze_params(morphology):
@@ -517,8 +534,21 @@ class VoxelRobot(Robot):
     def genotype_space(self) -> spaces.Box:
         return spaces.Box(0.0, 1.0, (self.genes,), np.float32)
 
+    def check_morphology(self, morphology) -> Morphology:
+        m = Morphology.coerce(morphology)
+        if self.model == "voxelyze":
+            steps = EPISODE_TIME / voxelyze_params(m).dt()        # refuses size != 1
+            if steps > MAX_VOXELYZE_STEPS:
+                raise ValueError(f"{m} takes {steps:.3g} voxelyze steps an episode (an adult takes "
+                                 f"{EPISODE_TIME / voxelyze_params(Morphology()).dt():.0f}: the step follows "
+                                 f"sqrt(mass / stiffness)); at most {MAX_VOXELYZE_STEPS:.0e} are run")
+        return m
+
     def run_gaits(self, morphologies, genotypes, keys, on_frame=None) -> GaitResult:
         genes = decode(genotypes, self.encoding)
+        morphologies = [self.check_morphology(m) for m in morphologies]
+        for m in set(morphologies):
+            _warn_outside_validated_range(m)
         if self.model == "voxelyze":
             return run_voxelyze_gaits(morphologies, genes, on_frame)
         on_chunk = None
