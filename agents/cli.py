@@ -21,6 +21,8 @@ import argparse
 import sys
 from pathlib import Path
 
+import gymnasium as gym
+
 from agents import experiment
 from agents.executors import COHORT_LANES
 from agents.records import RunFolderError
@@ -111,6 +113,7 @@ def cmd_status(args) -> int:
 def cmd_plot(args) -> int:
     from agents.analysis import plot_fitness
 
+    experiment.report_conditions(args.dirs)          # refuses two conditions of one name
     print(f"figure: {plot_fitness([Path(d) for d in args.dirs], args.out)}")
     return 0
 
@@ -122,7 +125,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    r = experiment.replay(args.run_dir, args.video, args.generation, args.seed)
+    r = experiment.replay(args.run_dir, args.video, args.generation, args.seed, args.allow_plugins)
     note = "" if r["exact"] else " (new motor noise)"
     print(f"generation {r['generation']}, member {r['member']}: recorded fitness {r['fitness']:.2f} {r['unit']}, "
           f"this replay {r['info']['distance']:.2f} {r['unit']}{note}, revolutions {r['info']['revolutions']:+.2f}\n"
@@ -258,6 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--generation", type=_positive_int, help="default: the last")
     replay.add_argument("--video", default="replay.mp4", help=".mp4, .gif, or .png (a film strip of 6 frames)")
     replay.add_argument("--seed", type=int, default=0, help="motor-noise seed of the replay")
+    replay.add_argument("--allow-plugins", action="store_true",
+                        help="replay a run of a plug-in env (imports the code its folder names)")
     replay.set_defaults(func=cmd_replay)
 
     bench_help = ("engine speed against pymunk and Box2D (python -m devoevo_gym.benchmarks.engine), or "
@@ -300,7 +305,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, RunFolderError, FileNotFoundError) as exc:
+    except (ValueError, RunFolderError, gym.error.Error, FileNotFoundError, NotADirectoryError, FileExistsError,
+            IsADirectoryError, PermissionError) as exc:
         sys.stderr.write(f"devoevo: error: {exc}\n")
         return 2
     except KeyboardInterrupt:

@@ -22,7 +22,7 @@ import gymnasium as gym
 from agents import migrations, records
 from agents.executors import COHORT_LANES, run_many
 from agents.plugins import resolve_env_id
-from agents.runner import RunConfig, resolve_optimizer, run_state
+from agents.runner import RunConfig, env_options_of, resolve_optimizer, run_state
 from devoevo_gym.development import parse_schedule
 from devoevo_gym.physics import DEFAULT_SOLVER
 from devoevo_gym.registry import robot_of
@@ -33,7 +33,9 @@ DEFAULT_ENV = "DevoEvo/StarfishGait-v0"
 def parse_seeds(text) -> list[int]:
     """``"1-100"``, ``"1,4,9"``, ``"7"`` or a list -> sorted unique seeds (>= 0)."""
     if isinstance(text, (list, tuple)):
-        seeds = [int(s) for s in text]
+        if not all(isinstance(s, int) and not isinstance(s, bool) for s in text):
+            raise ValueError(f"seeds must be integers >= 0, got {text!r}")
+        seeds = list(text)
     else:
         seeds = []
         for part in str(text).split(","):
@@ -50,7 +52,12 @@ def parse_seeds(text) -> list[int]:
                 raise ValueError(f"seeds must look like 1-100 or 1,4,9, got {text!r}") from None
     if not seeds or min(seeds) < 0:
         raise ValueError(f"seeds must be integers >= 0, got {text!r}")
+    if max(seeds) > MAX_SEED:
+        raise ValueError(f"seeds must be at most 2**63 - 1 (the records' int64), got {max(seeds)}")
     return sorted(set(seeds))
+
+
+MAX_SEED = 2 ** 63 - 1
 
 
 def run_dir_name(seed: int) -> str:
@@ -93,9 +100,29 @@ def optimizer_options(optimizer: str, population=None, env_id: str = DEFAULT_ENV
 
 def _check_env(env_id: str) -> None:
     try:
-        gym.spec(resolve_env_id(env_id))
+        spec = gym.spec(resolve_env_id(env_id))
     except gym.error.Error as exc:
         raise ValueError(f"unknown env {env_id!r}: {exc}") from None
+    if str(env_id).startswith("DevoEvo/") and "Gait" not in spec.id:
+        raise ValueError(f"{env_id} is a closed-loop env (for devoevo rl train); evolution evaluates gaits: "
+                         f"use {spec.id.replace('-v', 'Gait-v', 1)}")
+
+
+def _count(spec: dict, key: str, default=None, low: int = 1) -> int:
+    """An experiment file's integer setting, refused rather than truncated (2.9, true, "4")."""
+    value = spec.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
+    return value
+
+
+def check_condition_name(name) -> str:
+    """A condition's name is its folder's, inside the experiment's ``out``: one plain folder name."""
+    if (not isinstance(name, str) or not name.strip() or name in (".", "..") or name[0] in "._"
+            or any(c in name for c in "/\\:")):
+        raise ValueError(f"condition name {name!r}: a condition is a folder of the experiment's out, so its name "
+                         f"is one folder name, not empty and without /, \\, : or a leading . or _")
+    return name
 
 
 def condition_tasks(out, schedule, generations, seeds, population=None, optimizer="mu-lambda",
@@ -146,6 +173,8 @@ def load_experiment(path) -> dict:
         spec = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
         raise ValueError(f"{path}: {exc}") from None
+    if not isinstance(spec, dict):
+        raise ValueError(f"{path}: an experiment file is a table of settings, got a {type(spec).__name__}")
     if not isinstance(spec.get("conditions"), dict) or not spec["conditions"]:
         raise ValueError(f"{path}: needs a [conditions] table of name = \"schedule\"")
     unknown = set(spec) - EXPERIMENT_SETTINGS
@@ -154,6 +183,19 @@ def load_experiment(path) -> dict:
     for key in ("out", "generations", "seeds"):
         if key not in spec:
             raise ValueError(f"{path}: missing setting {key!r}")
+    if not isinstance(spec["out"], str) or not spec["out"].strip():
+        raise ValueError(f"{path}: out is the experiment's folder, a path string, got {spec['out']!r}")
+    for key in ("episode_time",):
+        if key in spec and (isinstance(spec[key], bool) or not isinstance(spec[key], (int, float))):
+            raise ValueError(f"{path}: {key} must be a number, got {spec[key]!r}")
+    try:
+        for key, low in (("generations", 1), ("checkpoint_every", 1)):
+            _count(spec, key, 50, low)
+        parse_seeds(spec["seeds"])
+        for name in spec["conditions"]:
+            check_condition_name(name)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
     return spec
 
 
@@ -186,8 +228,9 @@ def experiment_tasks(spec: dict, out=None):
             population = condition.get("population", population)
             optimizer_kwargs.update(_table(condition.get("optimizer_kwargs", {}), f"condition {name!r}'s "
                                                                                   f"optimizer_kwargs"))
-        tasks += condition_tasks(out / name, schedule, int(spec["generations"]), seeds, population,
-                                 spec.get("optimizer", "mu-lambda"), int(spec.get("checkpoint_every", 50)), name,
+        check_condition_name(name)
+        tasks += condition_tasks(out / name, schedule, _count(spec, "generations"), seeds, population,
+                                 spec.get("optimizer", "mu-lambda"), _count(spec, "checkpoint_every", 50), name,
                                  optimizer_kwargs=optimizer_kwargs or None,
                                  episode_time=spec.get("episode_time"), env_id=spec.get("env", DEFAULT_ENV),
                                  encoding=encoding, solver=solver, model=spec.get("model"))
@@ -220,6 +263,20 @@ def condition_dirs(path) -> list[Path]:
     if _run_folders(path):
         return [path]
     return sorted(p for p in path.iterdir() if p.is_dir() and _run_folders(p))
+
+
+def report_conditions(paths) -> list[Path]:
+    """The condition folders of ``paths``, for a report or a figure, which name conditions by their folders'
+    names: two folders of one name would be read as one condition, so they are refused."""
+    dirs = [d for p in paths for d in condition_dirs(p)]
+    seen = {}
+    for d in dirs:
+        if d.name in seen:
+            same = "twice" if d.resolve() == seen[d.name].resolve() else f"as {seen[d.name]} and {d}"
+            raise ValueError(f"condition {d.name!r} is given {same}: a report names conditions by their folders, "
+                             f"so each must have its own name")
+        seen[d.name] = d
+    return dirs
 
 
 def status(paths) -> list[str]:
@@ -259,7 +316,7 @@ def report(paths, out, at: int | None = None, pairs=(), cost_matched=()) -> Path
     generation, other)`` comparisons at equal cost (voxel)."""
     from agents import analysis
 
-    dirs = [d for p in paths for d in condition_dirs(p)]
+    dirs = report_conditions(paths)
     if not dirs:
         raise ValueError("no runs under " + ", ".join(map(str, paths)))
     configs = _run_configs(dirs)
@@ -278,8 +335,11 @@ def report(paths, out, at: int | None = None, pairs=(), cost_matched=()) -> Path
     return analysis.report(dirs, out, at=at, pairs=pairs, development=development)
 
 
-def replay(run_dir, video, generation=None, seed: int = 0) -> dict:
+def replay(run_dir, video, generation=None, seed: int = 0, allow_plugins: bool = False) -> dict:
     """Film a run's best member of a generation (default: its last generation).
+
+    A folder whose config names a plug-in env (``module:ID``, ``file.py:ID``) is replayed only with
+    ``allow_plugins``: replaying imports that code, and run folders come from other people.
 
     Returns the generation, member, recorded fitness, the replay's ``info``, the
     unit and whether the replay is exact (a robot without motor noise, as the voxel robot).
@@ -292,7 +352,13 @@ def replay(run_dir, video, generation=None, seed: int = 0) -> dict:
     run = Path(run_dir)
     if not (run / records.CONFIG).exists():
         raise ValueError(f"{run} is not a run folder (no {records.CONFIG}); give one such as runs/adult/seed_0001")
-    config = RunConfig.from_dict(migrations.read_config(run)[0]["run"])
+    section = {**migrations.FORMAT_0_RUN_DEFAULTS, **migrations.read_config(run)[0]["run"]}
+    env_id = str(section["env_id"])
+    if ":" in env_id and not allow_plugins:
+        raise ValueError(f"{run} was run on the plug-in env {env_id!r}: replaying it imports and runs that code; "
+                         f"pass --allow-plugins if you trust the folder and the code")
+    # not a RunConfig: that would import the folder's optimiser, which a replay does not need
+    env_options = env_options_of(env_id, section["env_kwargs"], section["solver"])
     frame = records.load_records(run)
     generation = int(frame.generation.max() if generation is None else generation)
     rows = frame[frame.generation == generation]
@@ -301,7 +367,7 @@ def replay(run_dir, video, generation=None, seed: int = 0) -> dict:
     best = rows.loc[rows.fitness.idxmax()]
     morphology = Morphology(best["size"], best["stiffness"], best["mass"], best["gravity"])
     info = record_gait(np.asarray(best.genotype, dtype=np.float32), video, morphology=morphology,
-                       seed=seed, env_id=resolve_env_id(config.env_id), **config.env_options)
-    robot = robot_of(config.env_id)
+                       seed=seed, env_id=resolve_env_id(env_id), **env_options)
+    robot = robot_of(env_id)
     return {"generation": generation, "member": int(best.member), "fitness": float(best.fitness), "info": info,
             "unit": robot.distance_unit, "exact": not robot.motor_noise, "video": video}

@@ -111,7 +111,8 @@ class RunConfig:
     def __post_init__(self):
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
-        if not isinstance(self.generations, (int, np.integer)) or self.generations < 1:
+        if (isinstance(self.generations, bool) or not isinstance(self.generations, (int, np.integer))
+                or self.generations < 1):
             raise ValueError(f"generations must be an integer >= 1, got {self.generations!r}")
         if not isinstance(self.checkpoint_every, (int, np.integer)) or self.checkpoint_every < 1:
             raise ValueError(f"checkpoint_every must be an integer >= 1, got {self.checkpoint_every!r}")
@@ -132,9 +133,7 @@ class RunConfig:
     @property
     def env_options(self) -> dict:
         """The keyword arguments of the run's env: ``env_kwargs`` and, for our envs, the solver."""
-        if not self.env_id.startswith("DevoEvo/"):
-            return dict(self.env_kwargs)
-        return {**self.env_kwargs, "solver": self.solver}
+        return env_options_of(self.env_id, self.env_kwargs, self.solver)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -153,6 +152,13 @@ class RunConfig:
         return cls(dim=dim, seed=self.seed, **self.optimizer_kwargs)
 
 
+def env_options_of(env_id: str, env_kwargs: dict, solver: str) -> dict:
+    """A run's env keyword arguments (:attr:`RunConfig.env_options`) from its config's fields."""
+    if not str(env_id).startswith("DevoEvo/"):
+        return dict(env_kwargs)
+    return {**env_kwargs, "solver": solver}
+
+
 def noise_seed(run_seed: int, generation: int) -> int:
     """The vector env's reset seed for a generation: a function of (run seed, generation) only."""
     return int(np.random.SeedSequence([run_seed, generation]).generate_state(1, np.uint32)[0])
@@ -169,6 +175,11 @@ class Evaluator:
     def _env(self, n: int):
         if n not in self._envs:
             vec = gym.make_vec(resolve_env_id(self.config.env_id), num_envs=n, **self.config.env_options)
+            if not hasattr(vec.unwrapped, "set_morphology"):
+                vec.close()
+                raise ValueError(f"{self.config.env_id} is not a gait env: evolution needs a vector env whose "
+                                 f"step evaluates whole gaits and that takes set_morphology (see "
+                                 f"devoevo_gym.envs.base.GaitVectorEnv)")
             self._envs[n] = MorphologyScheduleVector(vec, self.schedule)
         return self._envs[n]
 
@@ -391,13 +402,29 @@ def run_state(run_dir) -> dict:
     progress = (records.read_json(run_dir / records.PROGRESS, "progress file")
                 if (run_dir / records.PROGRESS).exists() else None)
     total = config["run"]["generations"] if config else None
-    done = checkpoint["generation"] if checkpoint else 0
+    if config and not _is_count(total):
+        raise records.RunFolderError(f"{run_dir / records.CONFIG}: run.generations is {total!r}, not a count; "
+                                     f"the config is corrupt")
+    done = checkpoint_generation(checkpoint, run_dir / records.CHECKPOINT) if checkpoint is not None else 0
     stopped = (checkpoint.get("stopped") if isinstance(checkpoint, dict) else None) or None
     return {"checkpointed": done, "generations": total,
             "done": bool(total and (done >= total or stopped)), "stopped": stopped,
             "generation": max(done, progress["generation"] if progress else 0),
             "best_fitness": progress["best_fitness"] if progress else None,
             "evaluations_per_generation": progress.get("evaluations_per_generation") if progress else None}
+
+
+def _is_count(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def checkpoint_generation(checkpoint, path) -> int:
+    """The generation a checkpoint document holds, or a RunFolderError naming ``path``."""
+    generation = checkpoint.get("generation") if isinstance(checkpoint, dict) else None
+    if not _is_count(generation):
+        raise records.RunFolderError(f"{path}: the checkpoint is corrupt (its generation is {generation!r}); "
+                                     f"delete the run folder to start it over")
+    return generation
 
 
 def _dynamics(config: RunConfig) -> str:
@@ -418,6 +445,12 @@ def check_folder(config: RunConfig, run_dir) -> bool:
     if it holds one that ``config`` may not resume (another config, solver or dynamics).  Reads only."""
     run_dir = Path(run_dir)
     if not (run_dir / records.CONFIG).exists():
+        held = sorted(p.name for p in run_dir.glob("*") if p.name == records.CHECKPOINT or p.suffix == ".parquet")
+        if held:
+            raise records.RunFolderError(
+                f"{run_dir} holds {', '.join(held[:3])}{' ...' if len(held) > 3 else ''} but no {records.CONFIG}: "
+                f"what made them is not known, so it is not resumed; restore its {records.CONFIG} or delete "
+                f"the folder")
         return False
     stored, migrated = migrations.read_config(run_dir)      # any older format, as today's
     older = (f" (the folder is of an older format, read as today's by {', '.join(migrated)}: "
@@ -454,8 +487,8 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
     chunks, start, stopped = [], 1, {}
     if checkpoint_path.exists():
         checkpoint = records.read_json(checkpoint_path, "checkpoint")
+        generation = checkpoint_generation(checkpoint, checkpoint_path)
         try:
-            generation = int(checkpoint["generation"])
             chunks = list(checkpoint["records"])
             stopped = dict(checkpoint.get("stopped") or {})
             optimizer.load_state_dict(checkpoint["optimizer"])

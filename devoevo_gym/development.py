@@ -373,7 +373,7 @@ class Compose(Schedule):
 
 
 def _fmt(x: float) -> str:
-    text = repr(float(x))
+    text = repr(float(x)).replace("e+", "e")         # "+" composes schedules: 1e+20 would not parse back
     return text[:-2] if text.endswith(".0") else text
 
 

@@ -539,6 +539,73 @@ def test_replay_films_the_best_member(tmp_path, capsys):
     assert cli_main(["replay", str(tmp_path), "--video", str(tmp_path / "x.gif")]) == 2
 
 
+def test_what_a_folder_or_a_file_cannot_mean_is_refused(tmp_path, capsys):
+    """Found by an adversarial pass over the CLI: each of these ran, or crashed, before."""
+    from agents.experiment import experiment_tasks, load_experiment, parse_seeds, report_conditions
+
+    run = run_evolution(fast_config(generations=2), tmp_path / "a" / "adult" / "seed_0001")
+    # records without the config that made them are not taken over by the next command
+    orphan = tmp_path / "orphan" / "seed_0001"
+    orphan.mkdir(parents=True)
+    for name in (records.CHECKPOINT, "gen-000001-000002.parquet"):
+        (orphan / name).write_bytes((run / name).read_bytes())
+    with pytest.raises(records.RunFolderError, match="but no _config.json"):
+        run_evolution(fast_config(generations=2), orphan)
+    # a checkpoint of the wrong type is corrupt for status as for evolve
+    bad = tmp_path / "bad" / "adult" / "seed_0001"
+    bad.parent.mkdir(parents=True)
+    __import__("shutil").copytree(run, bad)
+    document = json.loads((bad / records.CHECKPOINT).read_text())
+    (bad / records.CHECKPOINT).write_text(json.dumps({**document, "generation": "2"}))
+    for check in (lambda: run_state(bad), lambda: run_evolution(fast_config(generations=2), bad)):
+        with pytest.raises(records.RunFolderError, match="checkpoint is corrupt"):
+            check()
+    assert cli_main(["status", str(bad.parent)]) == 2
+    # two condition folders of one name would be pooled into one condition
+    twin = tmp_path / "b" / "adult" / "seed_0001"
+    twin.parent.mkdir(parents=True)
+    __import__("shutil").copytree(run, twin)
+    for paths in ([tmp_path / "a" / "adult", twin.parent], [twin.parent, twin.parent]):
+        with pytest.raises(ValueError, match="condition 'adult' is given"):
+            report_conditions(paths)
+    assert cli_main(["plot", str(tmp_path / "a" / "adult"), str(twin.parent), "--out", str(tmp_path / "f")]) == 2
+    assert cli_main(["plot", str(tmp_path / "a" / "adult"), "--out", str(tmp_path / "f")]) == 0
+    assert f"figure: {tmp_path / 'f.png'}" in capsys.readouterr().out and (tmp_path / "f.png").exists()
+    # experiment files: numbers are not truncated, condition names stay inside out
+    base = {"out": str(tmp_path / "e"), "generations": 2, "seeds": "1", "conditions": {"adult": "adult"}}
+    for change, message in (({"generations": 2.9}, "generations must be an integer"),
+                            ({"generations": True}, "generations must be an integer"),
+                            ({"seeds": [1.9]}, "seeds must be integers"),
+                            ({"out": 5}, "out is the experiment's folder"),
+                            ({"episode_time": "long"}, "episode_time must be a number"),
+                            ({"conditions": {"../escape": "adult"}}, "condition name '../escape'"),
+                            ({"conditions": {"": "adult"}}, "condition name ''"),
+                            ({"conditions": {"_figures": "adult"}}, "leading . or _")):
+        path = tmp_path / "e.json"
+        path.write_text(json.dumps({**base, **change}))
+        with pytest.raises(ValueError, match=message):
+            experiment_tasks(load_experiment(path))
+    path.write_text("[1, 2]")
+    with pytest.raises(ValueError, match="a table of settings"):
+        load_experiment(path)
+    with pytest.raises(ValueError, match="at most 2\\*\\*63 - 1"):
+        parse_seeds(str(2 ** 63))
+    assert cli_main(["evolve", "--env", "DevoEvo/Starfish-v0", "--schedule", "adult", "--generations", "2",
+                     "--seeds", "1", "--out", str(tmp_path / "closed"), "--quiet"]) == 2
+    assert "use DevoEvo/StarfishGait-v0" in capsys.readouterr().err
+    assert cli_main(["evolve", "--schedule", "adult", "--generations", "2", "--seeds", "1", "--quiet",
+                     "--out", str(tmp_path / "e.json")]) == 2                      # a file, not a folder
+    assert "devoevo: error:" in capsys.readouterr().err
+    # replaying a plug-in env's run imports its code: only when asked
+    plugin = tmp_path / "my_envs.py"
+    plugin.write_text(f"open({str(tmp_path / 'ran')!r}, 'w').close()\n")
+    config = json.loads((twin / records.CONFIG).read_text())
+    config["run"]["env_id"] = f"{plugin}:DevoEvo/StarfishGait-v0"
+    (twin / records.CONFIG).write_text(json.dumps(config))
+    assert cli_main(["replay", str(twin), "--video", str(tmp_path / "r.png")]) == 2
+    assert "--allow-plugins" in capsys.readouterr().err and not (tmp_path / "ran").exists()
+
+
 def test_atomic_write_keeps_the_old_file_on_failure_and_syncs(tmp_path, monkeypatch):
     target = tmp_path / "state.json"
     records.write_json_atomic(target, {"a": 1})

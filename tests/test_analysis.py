@@ -154,6 +154,8 @@ def test_confidence_intervals():
     values = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
     mean, half = analysis.mean_with_ci(values, 0.99)
     assert mean == 3.0 and half == pytest.approx(4.604 * np.std(values, ddof=1) / np.sqrt(5), rel=1e-3)
+    mean, half = analysis.mean_with_ci([7.0])
+    assert mean == 7.0 and np.isnan(half)                  # one run: no interval, not one of width 0
     median, (lo, hi) = analysis.bootstrap_median_ci(np.arange(101.0), resamples=2000)
     assert median == 50.0 and lo < 50 < hi and hi - lo < 30
 

@@ -162,7 +162,8 @@ def figure_final_boxplots(final: pd.DataFrame):
         ax.text(i, top, stars(t["wilcoxon_p"]), ha="center", va="bottom")
     if len(data[0]):
         mean, half = mean_with_ci(data[0])
-        ax.axhspan(mean - half, mean + half, color="C0", alpha=0.12)
+        if np.isfinite(half):
+            ax.axhspan(mean - half, mean + half, color="C0", alpha=0.12)
         ax.axhline(mean, color="C0", ls="--", lw=0.8)
     ax.set_ylabel("final fitness (m)")
     ax.set_title(f"Final fitness; stars: paired Wilcoxon vs {conditions[0]}", fontsize=10)
@@ -296,6 +297,8 @@ def plot_fitness(condition_dirs, out, confidence: float = 0.99) -> Path:
     fig = figure_fitness_curves(load_records(*condition_dirs), confidence=confidence)
     fig.tight_layout()
     out = Path(out)
+    if not out.suffix:
+        out = out.with_name(out.name + ".png")           # what matplotlib writes: say it
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=130)
     _plt().close(fig)

@@ -110,6 +110,11 @@ def window_after(frame, kept: pd.DataFrame, at: int, window: int = FINAL_WINDOW)
     return frame[(frame.generation > at) & (frame.generation <= at + window)]
 
 
+def _mean_ci(mean: float, half: float) -> str:
+    """A mean and its CI's half-width, or the mean alone where there is no interval (one run)."""
+    return f"{mean:.2f} ± {half:.2f}" if np.isfinite(half) else f"{mean:.2f} (one run)"
+
+
 def _window_tables(final, conditions, tested):
     """A window's per-condition final fitness and its paired tests of final fitness."""
     rows = []
@@ -241,7 +246,7 @@ def _window_section(t: PaperTables) -> list[str]:
     for row in t.after.itertuples():
         p = "—" if row.Index == t.conditions[0] else f"{row.p:.3g} {stars(row.p)}"
         holm_p = "—" if row.Index == t.conditions[0] else _holm_cell(row.holm_p)
-        lines.append(f"| {row.Index} | {row.runs} | {row.mean:.2f} ± {row.half:.2f} | {row.median:.2f} | {p} | "
+        lines.append(f"| {row.Index} | {row.runs} | {_mean_ci(row.mean, row.half)} | {row.median:.2f} | {p} | "
                      f"{holm_p} | {row.rolled}/{row.runs} |")
     if len(t.after_paired):
         lines += ["", "| condition | against | seeds | final fitness higher | p | Holm p |", "|---|---|---|---|---|---|"]
@@ -287,9 +292,9 @@ def render_report(t: PaperTables, figures) -> str:
             p = f"{row.p:.3g} {stars(row.p)}"
             holm_p = _holm_cell(row.holm_p)
             shapiro = f"{row.shapiro_p:.3g}"
-        lines.append(f"| {c} | {row.runs} | {row.generations} | {row.mean:.2f} ± {row.half:.2f} | "
+        lines.append(f"| {c} | {row.runs} | {row.generations} | {_mean_ci(row.mean, row.half)} | "
                      f"{row.median:.2f} | {p} | {holm_p} | {shapiro} | {row.rolled}/{row.runs} | "
-                     f"{row.genealogy_mean:.2f} ± {row.genealogy_half:.2f} | "
+                     f"{_mean_ci(row.genealogy_mean, row.genealogy_half)} | "
                      f"{row.pearson_r:.2f} ({_p(row.pearson_p)}) |")
     if len(t.paired):
         lines += ["", "## Paired, seed by seed", "",

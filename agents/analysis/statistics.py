@@ -16,12 +16,13 @@ ALPHA = 0.01             # the paper's significance level
 # --- confidence intervals -------------------------------------------------------
 
 def mean_with_ci(values, confidence: float = 0.99, axis: int = 0):
-    """Mean over ``axis`` and the half-width of its Student-t confidence interval."""
+    """Mean over ``axis`` and the half-width of its Student-t confidence interval (NaN for one
+    value: no interval, rather than one of width 0)."""
     values = np.asarray(values, dtype=float)
     n = values.shape[axis]
     mean = values.mean(axis=axis)
     if n < 2:
-        return mean, np.zeros_like(mean)
+        return mean, np.full_like(mean, np.nan)
     return mean, stats.sem(values, axis=axis) * stats.t.ppf(0.5 + confidence / 2, n - 1)
 
 
