@@ -73,6 +73,10 @@ FILE_SETTINGS = (("--schedule", "schedule"), ("--generations", "generations"), (
 
 
 def cmd_evolve(args) -> int:
+    if args.address is not None and args.executor != "ray":
+        raise ValueError(f"--address is a Ray cluster's: it needs --executor ray (the executor is {args.executor!r})")
+    if args.solver is not None and not args.solver.strip():
+        raise ValueError("--solver is empty: give converged, paper or settings such as substeps=8,iterations=5")
     if args.config:
         given = [flag for flag, name in FILE_SETTINGS if getattr(args, name) is not None]
         if given:

@@ -148,6 +148,10 @@ def append_log(run_dir: Path, entry: dict) -> None:
         f.write(json.dumps(entry) + "\n")
 
 
+#: the columns every record file has had, in every format (agents.migrations)
+CORE_COLUMNS = ("seed", "generation", "member", "fitness", "genotype")
+
+
 def load_records(*paths, adult_reevaluation: bool = False) -> "pandas.DataFrame":  # noqa: F821
     """All records under the given run, condition or experiment folders, as one DataFrame.
 
@@ -169,9 +173,13 @@ def load_records(*paths, adult_reevaluation: bool = False) -> "pandas.DataFrame"
         tables = []
         for f in files:
             try:
-                tables.append(pd.read_parquet(f))
+                table = pd.read_parquet(f)
             except Exception as exc:  # noqa: BLE001
                 raise RunFolderError(f"{f}: the records are unreadable ({exc})") from None
+            missing = [c for c in CORE_COLUMNS if c not in table.columns]
+            if missing:
+                raise RunFolderError(f"{f}: not a run's records (it has no {', '.join(missing)} column)")
+            tables.append(table)
         frame = pd.concat(tables, ignore_index=True)
         frame.insert(0, "condition", p.name)
         frames.append(frame)

@@ -465,6 +465,8 @@ def test_identical_records_across_executors(tmp_path):
     (["--env", "DevoEvo/Nope-v0"], "unknown env 'DevoEvo/Nope-v0'"),
     (["--solver", "fast"], "unknown solver 'fast'; use one of \\['converged', 'paper'\\]"),
     (["--solver", "substeps=0"], "substeps must be an integer >= 1"),
+    (["--solver", ""], "--solver is empty"),
+    (["--address", "1.2.3.4:5"], "--address is a Ray cluster's"),
 ])
 def test_bad_cli_arguments(tmp_path, args, message):
     base = {"--schedule": "adult", "--generations": "2", "--seeds": "1", "--out": str(tmp_path / "o")}
@@ -571,6 +573,12 @@ def test_what_a_folder_or_a_file_cannot_mean_is_refused(tmp_path, capsys):
     assert cli_main(["plot", str(tmp_path / "a" / "adult"), str(twin.parent), "--out", str(tmp_path / "f")]) == 2
     assert cli_main(["plot", str(tmp_path / "a" / "adult"), "--out", str(tmp_path / "f")]) == 0
     assert f"figure: {tmp_path / 'f.png'}" in capsys.readouterr().out and (tmp_path / "f.png").exists()
+    # a Parquet file that is not a run's records
+    stray = tmp_path / "stray" / "c" / "seed_0001"
+    stray.mkdir(parents=True)
+    pd.DataFrame({"x": [1]}).to_parquet(stray / "gen-000001-000001.parquet")
+    with pytest.raises(records.RunFolderError, match="not a run's records"):
+        records.load_records(stray.parent)
     # experiment files: numbers are not truncated, condition names stay inside out
     base = {"out": str(tmp_path / "e"), "generations": 2, "seeds": "1", "conditions": {"adult": "adult"}}
     for change, message in (({"generations": 2.9}, "generations must be an integer"),

@@ -99,6 +99,10 @@ class SB3VecEnv(VecEnv):
 def make_sb3_vec_env(env_id: str = "DevoEvo/Starfish-v0", num_envs: int = 8, seed: int | None = 0,
                      **env_kwargs) -> SB3VecEnv:
     """One of our batched vector envs, ready for SB3."""
+    if "Gait" in str(env_id):
+        raise ValueError(f"{env_id} is a gait env (one step is a whole open-loop episode, for evolution); "
+                         f"reinforcement learning takes a closed-loop env such as "
+                         f"{str(env_id).replace('Gait', '', 1)}")
     vec = gym.make_vec(resolve_env_id(env_id), num_envs=num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
     sb3 = SB3VecEnv(vec)
     if seed is not None:
@@ -214,14 +218,14 @@ def train(out, algo: str = "ppo", env_id: str = "DevoEvo/Starfish-v0", timesteps
     if steps_per_generation is None:
         # by default development ends halfway through training
         steps_per_generation = max(1, math.ceil(timesteps / (2 * max(schedule.length, 1))))
+    env = make_sb3_vec_env(env_id, num_envs, seed, frame_skip=frame_skip)      # bad env ids fail here
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     config = dict(algo=algo, env_id=env_id, timesteps=timesteps, num_envs=num_envs, schedule=schedule.spec,
                   steps_per_generation=int(steps_per_generation), seed=seed, frame_skip=frame_skip,
                   devoevo_gym_version=devoevo_gym.__version__)
     write_json_atomic(out / "_config.json", config)
-    env = VecNormalize(VecMonitor(make_sb3_vec_env(env_id, num_envs, seed, frame_skip=frame_skip)),
-                       norm_obs=True, norm_reward=False)
+    env = VecNormalize(VecMonitor(env), norm_obs=True, norm_reward=False)
     if algo == "ppo":
         kwargs = {"n_steps": max(16, 1024 // num_envs)}
     else:  # SAC: a replay buffer of 1e6 x 436 floats would take gigabytes
