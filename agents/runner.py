@@ -87,7 +87,8 @@ class RunConfig:
     :param env_kwargs: passed to ``gym.make_vec``.
     :param checkpoint_every: generations between checkpoints (records are
         written with each checkpoint; a kill loses at most this many).
-    :param condition: a name for the condition (informative).
+    :param condition: a name for the condition (recorded in the config, so a folder resumes only
+        under the condition name that made it; reports name conditions by their folders).
     :param adult_reevaluation: after the last generation, evaluate the members
         of this many last generations again on the adult robot without
         within-episode growth (the paper's evo-devo comparison), into
