@@ -117,8 +117,9 @@ def cmd_status(args) -> int:
 def cmd_plot(args) -> int:
     from agents.analysis import plot_fitness
 
-    experiment.report_conditions(args.dirs)          # refuses two conditions of one name
-    print(f"figure: {plot_fitness([Path(d) for d in args.dirs], args.out)}")
+    # one curve a condition folder (an experiment folder is its conditions); run folders as given
+    dirs = experiment.report_conditions(args.dirs) or [Path(d) for d in args.dirs]
+    print(f"figure: {plot_fitness(dirs, args.out)}")
     return 0
 
 
@@ -309,8 +310,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, RunFolderError, gym.error.Error, FileNotFoundError, NotADirectoryError, FileExistsError,
-            IsADirectoryError, PermissionError) as exc:
+    except (ValueError, RunFolderError, gym.error.Error, OSError) as exc:
         sys.stderr.write(f"devoevo: error: {exc}\n")
         return 2
     except KeyboardInterrupt:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import numbers
 import tomllib
 from pathlib import Path
 
@@ -23,6 +24,7 @@ from agents import migrations, records
 from agents.executors import COHORT_LANES, run_many
 from agents.plugins import resolve_env_id
 from agents.runner import RunConfig, env_options_of, resolve_optimizer, run_state
+from devoevo_gym.checks import check_count, is_number
 from devoevo_gym.development import parse_schedule
 from devoevo_gym.physics import DEFAULT_SOLVER
 from devoevo_gym.registry import robot_of
@@ -33,9 +35,9 @@ DEFAULT_ENV = "DevoEvo/StarfishGait-v0"
 def parse_seeds(text) -> list[int]:
     """``"1-100"``, ``"1,4,9"``, ``"7"`` or a list -> sorted unique seeds (>= 0)."""
     if isinstance(text, (list, tuple)):
-        if not all(isinstance(s, int) and not isinstance(s, bool) for s in text):
+        if not all(is_number(s) and isinstance(s, numbers.Integral) for s in text):
             raise ValueError(f"seeds must be integers >= 0, got {text!r}")
-        seeds = list(text)
+        seeds = [int(s) for s in text]
     else:
         seeds = []
         for part in str(text).split(","):
@@ -110,18 +112,16 @@ def _check_env(env_id: str) -> None:
 
 def _count(spec: dict, key: str, default=None, low: int = 1) -> int:
     """An experiment file's integer setting, refused rather than truncated (2.9, true, "4")."""
-    value = spec.get(key, default)
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
-    return value
+    return check_count(spec.get(key, default), key, low)
 
 
 def check_condition_name(name) -> str:
     """A condition's name is its folder's, inside the experiment's ``out``: one plain folder name."""
     if (not isinstance(name, str) or not name.strip() or name in (".", "..") or name[0] in "._"
-            or any(c in name for c in "/\\:")):
+            or name.startswith("seed_") or any(c in name for c in "/\\:")):
         raise ValueError(f"condition name {name!r}: a condition is a folder of the experiment's out, so its name "
-                         f"is one folder name, not empty and without /, \\, : or a leading . or _")
+                         f"is one folder name, not empty, without /, \\ or :, not starting with . or _ or "
+                         f"seed_ (a run's folder)")
     return name
 
 
@@ -186,7 +186,7 @@ def load_experiment(path) -> dict:
     if not isinstance(spec["out"], str) or not spec["out"].strip():
         raise ValueError(f"{path}: out is the experiment's folder, a path string, got {spec['out']!r}")
     for key in ("episode_time",):
-        if key in spec and (isinstance(spec[key], bool) or not isinstance(spec[key], (int, float))):
+        if key in spec and not is_number(spec[key]):
             raise ValueError(f"{path}: {key} must be a number, got {spec[key]!r}")
     try:
         for key, low in (("generations", 1), ("checkpoint_every", 1)):

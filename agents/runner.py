@@ -115,7 +115,8 @@ class RunConfig:
         if (isinstance(self.generations, bool) or not isinstance(self.generations, (int, np.integer))
                 or self.generations < 1):
             raise ValueError(f"generations must be an integer >= 1, got {self.generations!r}")
-        if not isinstance(self.checkpoint_every, (int, np.integer)) or self.checkpoint_every < 1:
+        if (isinstance(self.checkpoint_every, bool) or not isinstance(self.checkpoint_every, (int, np.integer))
+                or self.checkpoint_every < 1):
             raise ValueError(f"checkpoint_every must be an integer >= 1, got {self.checkpoint_every!r}")
         self.seed, self.generations, self.checkpoint_every = int(self.seed), int(self.generations), int(self.checkpoint_every)
         schedule = parse_schedule(self.schedule)                 # raises on bad input
@@ -124,7 +125,8 @@ class RunConfig:
             self.env_kwargs = {**self.env_kwargs, **schedule.env_kwargs}
         if schedule.adult_reevaluation and not self.adult_reevaluation:
             self.adult_reevaluation = min(schedule.adult_reevaluation, self.generations)
-        if not isinstance(self.adult_reevaluation, (int, np.integer)) or self.adult_reevaluation < 0:
+        if (isinstance(self.adult_reevaluation, bool) or not isinstance(self.adult_reevaluation, (int, np.integer))
+                or self.adult_reevaluation < 0):
             raise ValueError(f"adult_reevaluation must be an integer >= 0, got {self.adult_reevaluation!r}")
         resolve_optimizer(self.optimizer)
         self.solver = Solver.parse(self.solver).spec

@@ -47,6 +47,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from devoevo_gym.checks import is_number
 from devoevo_gym.morphology import Morphology
 
 CHARACTERISTICS = ("size", "stiffness", "mass", "gravity")
@@ -127,7 +128,7 @@ def _progress(generation: int, length: int) -> float:
 
 def _check_start(name, start) -> float:
     """``start`` as a float (numpy scalars too), or a ValueError."""
-    if isinstance(start, (bool, np.bool_)) or not isinstance(start, numbers.Real) or not math.isfinite(start):
+    if not is_number(start) or not math.isfinite(start):
         raise ValueError(f"{name} start value must be a finite number, got {start!r}")
     if name == "gravity" and start < 0 or name != "gravity" and start <= 0:
         bound = ">= 0" if name == "gravity" else "> 0"
@@ -142,7 +143,7 @@ def _check_reaches_adult(s0: float, what: str) -> None:
 
 
 def _check_length(length) -> int:
-    if isinstance(length, (bool, np.bool_)) or not isinstance(length, numbers.Integral) or length < 0:
+    if not (is_number(length) and isinstance(length, numbers.Integral)) or length < 0:
         raise ValueError(f"development length must be an integer >= 0 generations, got {length!r}")
     return int(length)
 
@@ -183,6 +184,7 @@ class _Alone(Schedule):
         object.__setattr__(self, "start", _check_start(self.characteristic, self.start))
         object.__setattr__(self, "length", _check_length(self.length))
         _check_reaches_adult(self._path_start, f"{self.characteristic} start value {self.start!r}")
+        Morphology(**self.coefficients(1))            # generation 1 must be a body (float32's range)
 
     @property
     def _path_start(self) -> float:
@@ -261,6 +263,7 @@ class Fixed(Schedule):
     def __post_init__(self):
         _check_characteristic(self.characteristic)
         object.__setattr__(self, "value", _check_start(self.characteristic, self.value))
+        Morphology(**self.coefficients(1))
 
     def coefficients(self, generation):
         return {self.characteristic: float(self.value)}
@@ -285,6 +288,7 @@ class MuscleModel(Schedule):
         object.__setattr__(self, "start_size", _check_start("size", self.start_size))
         object.__setattr__(self, "length", _check_length(self.length))
         _check_reaches_adult(self.start_size, f"muscle start size {self.start_size!r}")
+        Morphology(**self.coefficients(1))
 
     def coefficients(self, generation):
         s = self.start_size + (1.0 - self.start_size) * _progress(generation, self.length)
@@ -311,8 +315,7 @@ class EvoDevo(Schedule):
 
     def __post_init__(self):
         s = self.start_size
-        if (isinstance(s, (bool, np.bool_)) or not isinstance(s, numbers.Real)
-                or not (math.isfinite(s) and s > 0)):
+        if not is_number(s) or not (math.isfinite(s) and s > 0):
             raise ValueError(f"evo-devo takes a start size > 0, e.g. evo-devo:0.5, got {self.start_size!r}")
         object.__setattr__(self, "start_size", float(s))
 

@@ -7,6 +7,8 @@ from dataclasses import astuple, dataclass
 
 import numpy as np
 
+from devoevo_gym.checks import is_number
+
 FLOAT32_TINY = float(np.finfo(np.float32).tiny)
 FLOAT32_MAX = float(np.finfo(np.float32).max)
 
@@ -31,7 +33,7 @@ class Morphology:
         for name in ("size", "stiffness", "mass", "gravity"):
             value = getattr(self, name)
             low = "> 0" if name != "gravity" else ">= 0"
-            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.floating, np.integer)):
+            if not is_number(value):
                 raise ValueError(f"Morphology {name} must be a number {low}, got {value!r}")
             if not (math.isfinite(value) and (value > 0 or (name == "gravity" and value == 0))):
                 raise ValueError(f"Morphology {name} must be a finite number {low}, got {value!r}")

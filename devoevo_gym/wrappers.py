@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 
 from devoevo_gym.development import Schedule, parse_generational
-from devoevo_gym.envs.base import check_count
+from devoevo_gym.checks import check_count
 
 
 class _ScheduleState:

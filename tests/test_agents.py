@@ -588,7 +588,8 @@ def test_what_a_folder_or_a_file_cannot_mean_is_refused(tmp_path, capsys):
                             ({"episode_time": "long"}, "episode_time must be a number"),
                             ({"conditions": {"../escape": "adult"}}, "condition name '../escape'"),
                             ({"conditions": {"": "adult"}}, "condition name ''"),
-                            ({"conditions": {"_figures": "adult"}}, "leading . or _")):
+                            ({"conditions": {"_figures": "adult"}}, "starting with . or _"),
+                            ({"conditions": {"seed_x": "adult"}}, "seed_ \\(a run's folder\\)")):
         path = tmp_path / "e.json"
         path.write_text(json.dumps({**base, **change}))
         with pytest.raises(ValueError, match=message):
@@ -598,6 +599,9 @@ def test_what_a_folder_or_a_file_cannot_mean_is_refused(tmp_path, capsys):
         load_experiment(path)
     with pytest.raises(ValueError, match="at most 2\\*\\*63 - 1"):
         parse_seeds(str(2 ** 63))
+    assert parse_seeds(list(np.arange(1, 4))) == [1, 2, 3]
+    with pytest.raises(ValueError, match="checkpoint_every"):
+        RunConfig(seed=1, generations=2, checkpoint_every=True)
     assert cli_main(["evolve", "--env", "DevoEvo/Starfish-v0", "--schedule", "adult", "--generations", "2",
                      "--seeds", "1", "--out", str(tmp_path / "closed"), "--quiet"]) == 2
     assert "use DevoEvo/StarfishGait-v0" in capsys.readouterr().err
@@ -612,6 +616,8 @@ def test_what_a_folder_or_a_file_cannot_mean_is_refused(tmp_path, capsys):
     (twin / records.CONFIG).write_text(json.dumps(config))
     assert cli_main(["replay", str(twin), "--video", str(tmp_path / "r.png")]) == 2
     assert "--allow-plugins" in capsys.readouterr().err and not (tmp_path / "ran").exists()
+    assert cli_main(["replay", str(twin), "--video", str(tmp_path / "r.png"), "--allow-plugins"]) == 0
+    assert (tmp_path / "ran").exists() and (tmp_path / "r.png").exists()
 
 
 def test_atomic_write_keeps_the_old_file_on_failure_and_syncs(tmp_path, monkeypatch):

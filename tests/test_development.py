@@ -174,8 +174,13 @@ def test_bad_generations():
 
 
 def test_numbers_of_numpy_are_numbers_and_nothing_is_rounded():
-    assert MuscleModel(np.float32(0.5), np.int64(10)) == MuscleModel(0.5, 10)
-    assert Linear("size", np.float64(0.5), np.int32(10)).spec == "linear-size:0.5@10"
+    model = MuscleModel(np.float32(0.5), np.int64(10))
+    assert model == MuscleModel(0.5, 10) and type(model.start_size) is float and type(model.length) is int
+    linear = Linear("size", np.float64(0.5), np.int32(10))
+    assert linear.spec == "linear-size:0.5@10" and type(linear.start) is float and type(linear.length) is int
+    for text in ("fixed-mass:1e39", "muscle:1e-13"):        # a generation-1 body float32 cannot hold
+        with pytest.raises(ValueError, match="float32"):
+            parse_schedule(text)
     for bad in (dict(start_size=True), dict(start_size=0.5, length=2.5), dict(start_size=0.5, length=True)):
         with pytest.raises(ValueError):
             MuscleModel(**bad)

@@ -201,6 +201,11 @@ def test_morphologies_are_set_as_given_or_refused():
     assert [m.mass for m in vec._pending] == [1.0, 2.0, 1.0, 2.0]
     vec.set_morphology(list(half.as_array()))                                    # numpy scalars: one morphology
     assert vec._pending == [half] * 4
+    vec.set_morphology(Morphology(size=2.0), indices=[])                         # a filter that matched nothing
+    assert vec._pending == [half] * 4
+    with pytest.raises(ValueError, match="Morphology size must be a number"):
+        vec.set_morphology(["1", "1", "1", "1"])
+    vec.reset(seed=range(4))
     for indices, message in (([0.9, 2.9], "integers or a boolean mask"), (np.array([True, False]), "4 values"),
                              ([4], "out of range")):
         with pytest.raises(ValueError, match=message):
@@ -218,6 +223,15 @@ def test_morphologies_are_set_as_given_or_refused():
     # numpy scalars are numbers like any other
     assert gym.make(GAIT, episode_time=np.int64(20)).unwrapped.robot.gait_steps == 4000
     assert gym.make(GAIT, growth_start_size=np.float32(0.5)).unwrapped.robot.growth_start_size == 0.5
+
+
+def test_gait_vector_env_gives_final_info_as_gymnasium_does(rng):
+    vec = gym.make_vec(GAIT, num_envs=2, episode_time=9.5)
+    vec.reset(seed=0)
+    _, _, terminated, _, infos = vec.step(rng.random((2, sf.N_GENES)))
+    assert terminated.all() and infos["_final_info"].all() and infos["_final_obs"].all()
+    for key in ("distance", "revolutions", "rolled", "finite", "diverged"):
+        assert np.array_equal(infos["final_info"][key], infos[key]) and infos["final_info"]["_" + key].all()
 
 
 def test_envs_own_their_spaces():

@@ -89,7 +89,8 @@ def test_ppo_smoke_trains_saves_reloads_and_evaluates(tmp_path, monkeypatch):
     (["rl", "train", "--algo", "dqn", "--out", "x"], "unknown algorithm"),
     (["rl", "train", "--schedule", "mass", "--out", "x"], "start value"),
     (["rl", "eval", "no/such/run"], "no trained policy"),
-    (["rl", "train", "--env", "DevoEvo/StarfishGait-v0", "--out", "x"], "such as DevoEvo/Starfish-v0"),
+    (["rl", "train", "--env", "DevoEvo/StarfishGait-v0", "--out", "x"], "is a gait env"),
+    (["rl", "train", "--env", "DevoEvo/VoxelGait-v1", "--out", "x"], "such as DevoEvo/Starfish-v0 or DevoEvo/Voxel-v0"),
     (["rl", "train", "--env", "Nope-v0", "--out", "x"], "Nope"),
 ])
 def test_bad_rl_arguments(tmp_path, monkeypatch, capsys, argv, message):

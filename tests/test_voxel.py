@@ -492,8 +492,10 @@ def test_the_voxelyze_model_through_the_gait_envs_and_the_runner(tmp_path):
     with pytest.raises(ValueError, match="voxelyze steps an episode"):
         single.unwrapped.set_morphology(Morphology(mass=1e-6))
     single.unwrapped.set_morphology(Morphology(mass=1e-3))                # slow (1.3 M steps), allowed
+    lattice = gym.make("DevoEvo/VoxelGait-v0", morphology=Morphology(mass=0.05))
+    lattice.reset(seed=0)
     with pytest.warns(UserWarning, match="mass below 0.1 lies outside"):
-        voxel._warn_outside_validated_range(Morphology(mass=0.05))
+        lattice.step(g[0])
     with pytest.raises(ValueError, match="lattice model only"):
         gym.make("DevoEvo/VoxelGait-v0", model="voxelyze", solver="paper")
     with pytest.raises(ValueError, match="unknown voxel model"):

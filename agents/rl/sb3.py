@@ -18,6 +18,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import load_env_creator
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
@@ -26,6 +27,7 @@ import devoevo_gym  # noqa: F401  (registers the ids)
 from agents.plugins import resolve_env_id
 from agents.records import atomic_write, write_json_atomic
 from devoevo_gym.development import parse_generational
+from devoevo_gym.envs.base import GaitEnv, GaitVectorEnv
 
 ALGORITHMS = ("ppo", "sac")
 
@@ -99,11 +101,15 @@ class SB3VecEnv(VecEnv):
 def make_sb3_vec_env(env_id: str = "DevoEvo/Starfish-v0", num_envs: int = 8, seed: int | None = 0,
                      **env_kwargs) -> SB3VecEnv:
     """One of our batched vector envs, ready for SB3."""
-    if "Gait" in str(env_id):
+    resolved = resolve_env_id(env_id)
+    spec = gym.spec(resolved)
+    creator = load_env_creator(spec.vector_entry_point or spec.entry_point) if isinstance(
+        spec.vector_entry_point or spec.entry_point, str) else None
+    if isinstance(creator, type) and issubclass(creator, (GaitEnv, GaitVectorEnv)):
         raise ValueError(f"{env_id} is a gait env (one step is a whole open-loop episode, for evolution); "
-                         f"reinforcement learning takes a closed-loop env such as "
-                         f"{str(env_id).replace('Gait', '', 1)}")
-    vec = gym.make_vec(resolve_env_id(env_id), num_envs=num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
+                         f"reinforcement learning takes a closed-loop env such as DevoEvo/Starfish-v0 or "
+                         f"DevoEvo/Voxel-v0")
+    vec = gym.make_vec(resolved, num_envs=num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
     sb3 = SB3VecEnv(vec)
     if seed is not None:
         sb3.seed(seed)

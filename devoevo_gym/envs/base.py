@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 import math
-import numbers
 
 import gymnasium as gym
 import numpy as np
@@ -24,6 +23,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from devoevo_gym.checks import check_count
 from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import World
 from devoevo_gym.robots.base import DIVERGED_REWARD, Robot, diverged_lanes, new_key
@@ -32,6 +32,10 @@ def morphology_space() -> spaces.Box:
     """The gait envs' observation: the episode's morphology coefficients (a new space for each
     env, so that seeding one env's space does not change another's samples)."""
     return spaces.Box(0.0, np.inf, (4,), np.float32)
+
+
+#: the same space, for code that imported it before 0.5; the envs build their own
+MORPHOLOGY_SPACE = morphology_space()
 
 
 def check_action_array(action, shape, what):
@@ -45,13 +49,6 @@ def check_action_array(action, shape, what):
     if not np.isfinite(a).all():
         raise ValueError(f"{what}: action contains NaN or inf")
     return a
-
-
-def check_count(value, name: str, low: int = 1) -> int:
-    """``value`` as an int >= ``low``, or a ValueError: no silent rounding of 2.7 or "2", no bools."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
 
 
 def check_frame_skip(frame_skip) -> int:
@@ -159,6 +156,8 @@ class _RobotVectorEnv(_RobotView, VectorEnv):
         if indices is None:
             return list(range(self.num_envs))
         idx = np.atleast_1d(np.asarray(indices))
+        if idx.size == 0:
+            return []
         if idx.dtype == bool:
             if idx.shape != (self.num_envs,):
                 raise ValueError(f"a boolean mask of sub-envs needs {self.num_envs} values, got shape {idx.shape}")
@@ -176,14 +175,14 @@ class _RobotVectorEnv(_RobotView, VectorEnv):
         if isinstance(morphology, np.ndarray):
             return morphology.ndim == 2
         return (isinstance(morphology, (list, tuple)) and len(morphology) > 0
-                and not isinstance(morphology[0], numbers.Real))
+                and isinstance(morphology[0], (Morphology, dict, list, tuple, np.ndarray)))
 
     def _seed(self, seed):
         if seed is None:
             return
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
             seeds = [int(seed) + i for i in range(self.num_envs)]
-        elif isinstance(seed, (list, tuple, np.ndarray)):
+        elif isinstance(seed, (list, tuple, range, np.ndarray)):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"expected {self.num_envs} seeds, got {len(seeds)}")

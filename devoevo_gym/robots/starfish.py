@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 import warnings
 from functools import lru_cache
 
@@ -33,6 +32,7 @@ import numpy as np
 from gymnasium import spaces
 
 from devoevo_gym import rendering
+from devoevo_gym.checks import is_number
 from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import Body, World
 from devoevo_gym.robots.base import GaitResult, Robot, new_key
@@ -269,8 +269,7 @@ def _warn_outside_validated_range(morphology: Morphology) -> None:
 
 def episode_steps(episode_time: float) -> int:
     """Physics steps of an episode of ``episode_time`` seconds (settling included)."""
-    if (isinstance(episode_time, (bool, np.bool_)) or not isinstance(episode_time, numbers.Real)
-            or not math.isfinite(episode_time) or episode_time <= SETTLE_TIME):
+    if not is_number(episode_time) or not math.isfinite(episode_time) or episode_time <= SETTLE_TIME:
         raise ValueError(f"episode_time must be a number of seconds > the settling time "
                          f"{SETTLE_TIME:.2f} s, got {episode_time!r}")
     return round(float(episode_time) / DT)
@@ -322,8 +321,7 @@ def run_gaits(world: World, genotypes, on_frame=None, steps: int = EPISODE_STEPS
 def _check_growth(size):
     if size is None:
         return None
-    if (isinstance(size, (bool, np.bool_)) or not isinstance(size, numbers.Real)
-            or not (math.isfinite(size) and size > 0)):
+    if not is_number(size) or not (math.isfinite(size) and size > 0):
         raise ValueError(f"growth_start_size must be a finite number > 0, got {size!r}")
     return float(size)
 

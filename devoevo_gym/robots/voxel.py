@@ -407,7 +407,7 @@ DYNAMICS = {"lattice": "1", "voxelyze": "2"}
 #: 0.1); outside it, the envs warn
 VALIDATED_RANGE = {"stiffness": (1.0, 1.0), "mass": (0.1, 1.0), "gravity": (1.0, 1.0)}
 #: the voxelyze model's step follows sqrt(mass / stiffness): an episode of more steps than this
-#: (~240 adult evaluations; mass ~3e-5) is refused, not left to run for hours
+#: (~240 adult evaluations; mass ~1.8e-5) is refused, not left to run for hours
 MAX_VOXELYZE_STEPS = 10_000_000
 
 
