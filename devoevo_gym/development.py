@@ -142,9 +142,14 @@ def _check_reaches_adult(s0: float, what: str) -> None:
         raise ValueError(f"{what} is too far from the adult (1) for its path to end there in floating point")
 
 
-def _check_length(length) -> int:
+def _check_length(length, start: float = 1.0) -> int:
     if not (is_number(length) and isinstance(length, numbers.Integral)) or length < 0:
         raise ValueError(f"development length must be an integer >= 0 generations, got {length!r}")
+    if length < 2 and start != 1.0:
+        # generation 1 is already adult (the path ends at generation `length`)
+        raise ValueError(f"a development over {length} generation{'s' * (length != 1)} never shows its start "
+                         f"{start:g}: give a length >= 2 generations (or fixed-CHARACTERISTIC:VALUE for a "
+                         f"body that never develops)")
     return int(length)
 
 
@@ -182,7 +187,7 @@ class _Alone(Schedule):
     def __post_init__(self):
         _check_characteristic(self.characteristic)
         object.__setattr__(self, "start", _check_start(self.characteristic, self.start))
-        object.__setattr__(self, "length", _check_length(self.length))
+        object.__setattr__(self, "length", _check_length(self.length, self.start))
         _check_reaches_adult(self._path_start, f"{self.characteristic} start value {self.start!r}")
         Morphology(**self.coefficients(1))            # generation 1 must be a body (float32's range)
 
@@ -286,7 +291,7 @@ class MuscleModel(Schedule):
 
     def __post_init__(self):
         object.__setattr__(self, "start_size", _check_start("size", self.start_size))
-        object.__setattr__(self, "length", _check_length(self.length))
+        object.__setattr__(self, "length", _check_length(self.length, self.start_size))
         _check_reaches_adult(self.start_size, f"muscle start size {self.start_size!r}")
         Morphology(**self.coefficients(1))
 

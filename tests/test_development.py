@@ -100,7 +100,7 @@ def test_composition():
     assert parse_schedule(s.spec) == s
 
 
-@pytest.mark.parametrize("text", ["muscle:0.5@2000", "adult", "gravity:0.125@500", "stiffness:4@0",
+@pytest.mark.parametrize("text", ["muscle:0.5@2000", "adult", "gravity:0.125@500", "stiffness:4@2", "size:1@0",
                                   "linear-mass:0.25@2000", "LINEAR-Stiffness:4@10+mass:0.125@5",
                                   "fixed-mass:0.1", "fixed-mass:0.25+stiffness:4@10"])
 def test_spec_round_trip(text):
@@ -133,6 +133,7 @@ def test_linear_and_paper_spellings_are_kept_apart():
     ("linear-mass:-1", "> 0"), ("linear-size:0.5@1.5", "not an integer"),
     ("fixed-mass", "fixed-CHARACTERISTIC:VALUE"), ("fixed-mass:0.1@50", "no length"),
     ("fixed-muscle:0.5", "fixed-CHARACTERISTIC"), ("fixed-mass:0", "> 0"), ("fixed-mass:x", "not a number"),
+    ("muscle:0.5@0", "never shows its start 0.5"), ("mass:0.1@1", "never shows its start"),
     ("size:1e17", "too far from the adult"), ("muscle:1e20@3", "too far from the adult"),    # 1e17 + (1 - 1e17) = 0
 ])
 def test_malformed_schedules(text, message):
