@@ -28,6 +28,7 @@ from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import World
 from devoevo_gym.robots.base import DIVERGED_REWARD, Robot, diverged_lanes, new_key
 
+
 def morphology_space() -> spaces.Box:
     """The gait envs' observation: the episode's morphology coefficients (a new space for each
     env, so that seeding one env's space does not change another's samples)."""

@@ -26,6 +26,7 @@ closed-loop methods work on the shared :class:`~devoevo_gym.physics.World`.
 from __future__ import annotations
 
 import math
+import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
@@ -46,6 +47,18 @@ def diverged_lanes(world) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         bounded = (np.abs(world.pos[..., :n]) < MAX_COORDINATE).all(axis=(0, 1))
     return ~(world.finite() & bounded)
+
+
+def warn_outside_validated_range(robot: str, morphology: Morphology, ranges: dict, checked_by: str) -> None:
+    """Warn, once per coefficient and side, where ``morphology`` leaves the ``ranges``
+    ({coefficient: (low, high)}) that ``checked_by`` validates the robot's physics over."""
+    for name, (low, high) in ranges.items():
+        value = getattr(morphology, name)
+        if not low <= value <= high:
+            # one message per coefficient and side, so a developmental run warns once
+            side = f"below {low:g}" if value < low else f"above {high:g}"
+            warnings.warn(f"{robot} {name} {side} lies outside the range the physics is validated for "
+                          f"({low:g}..{high:g}; {checked_by}): results may be numerical artefacts", stacklevel=4)
 
 
 def new_key(rng: np.random.Generator) -> np.uint64:

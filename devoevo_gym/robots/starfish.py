@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 from functools import lru_cache
 
 import numpy as np
@@ -35,7 +34,7 @@ from devoevo_gym import rendering
 from devoevo_gym.checks import is_number
 from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import Body, World
-from devoevo_gym.robots.base import GaitResult, Robot, new_key
+from devoevo_gym.robots.base import GaitResult, Robot, new_key, warn_outside_validated_range
 
 # --- the paper's numbers (Supplementary, "Simulation Details") --------------
 DT = 0.005
@@ -257,14 +256,7 @@ def make_world(morphologies, noise_keys, noise_std: float = MOTOR_NOISE_STD, sol
 
 
 def _warn_outside_validated_range(morphology: Morphology) -> None:
-    for name, (low, high) in VALIDATED_RANGE.items():
-        value = getattr(morphology, name)
-        if not low <= value <= high:
-            # one message per coefficient and side, so a developmental run warns once
-            side = f"below {low:g}" if value < low else f"above {high:g}"
-            warnings.warn(f"starfish {name} {side} lies outside the range the physics is validated for "
-                          f"({low:g}..{high:g}; python -m devoevo_gym.benchmarks.physics): results may be "
-                          f"numerical artefacts", stacklevel=3)
+    warn_outside_validated_range("starfish", morphology, VALIDATED_RANGE, "python -m devoevo_gym.benchmarks.physics")
 
 
 def episode_steps(episode_time: float) -> int:

@@ -43,7 +43,6 @@ in his order).  ``"evo"``: sizes then phases (24 + 48 genes).
 from __future__ import annotations
 
 import itertools
-import warnings
 
 import numpy as np
 from gymnasium import spaces
@@ -52,7 +51,7 @@ from devoevo_gym import rendering
 from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import Body, Solver, World
 from devoevo_gym.physics.solver import SOLVERS
-from devoevo_gym.robots.base import GaitResult, Robot
+from devoevo_gym.robots.base import GaitResult, Robot, warn_outside_validated_range
 
 VOXEL = 0.01                 # nominal voxel side (m)
 YOUNG = 5e6                  # Pa
@@ -412,12 +411,8 @@ MAX_VOXELYZE_STEPS = 10_000_000
 
 
 def _warn_outside_validated_range(morphology: Morphology) -> None:
-    for name, (low, high) in VALIDATED_RANGE.items():
-        value = getattr(morphology, name)
-        if not low <= value <= high:
-            side = f"below {low:g}" if value < low else f"above {high:g}"
-            warnings.warn(f"voxel robot {name} {side} lies outside the range its physics is checked for "
-                          f"({low:g}..{high:g}): results may be numerical artefacts", stacklevel=3)
+    warn_outside_validated_range("voxel robot", morphology, VALIDATED_RANGE,
+                                 "docs/physics/voxel_validation.md, docs/voxelyze.md")
 
 
 def voxelyze_params(morphology):
