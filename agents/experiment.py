@@ -22,10 +22,11 @@ import gymnasium as gym
 
 from agents import migrations, records
 from agents.executors import COHORT_LANES, run_many
-from agents.plugins import resolve_env_id
+from agents.plugins import env_class, resolve_env_id
 from agents.runner import RunConfig, env_options_of, resolve_optimizer, run_state
 from devoevo_gym.checks import check_count, is_number
 from devoevo_gym.development import parse_schedule
+from devoevo_gym.envs.base import ClosedLoopEnv, ClosedLoopVectorEnv
 from devoevo_gym.physics import DEFAULT_SOLVER
 from devoevo_gym.registry import robot_of
 
@@ -102,12 +103,12 @@ def optimizer_options(optimizer: str, population=None, env_id: str = DEFAULT_ENV
 
 def _check_env(env_id: str) -> None:
     try:
-        spec = gym.spec(resolve_env_id(env_id))
+        cls = env_class(env_id)
     except gym.error.Error as exc:
         raise ValueError(f"unknown env {env_id!r}: {exc}") from None
-    if str(env_id).startswith("DevoEvo/") and "Gait" not in spec.id:
-        raise ValueError(f"{env_id} is a closed-loop env (for devoevo rl train); evolution evaluates gaits: "
-                         f"use {spec.id.replace('-v', 'Gait-v', 1)}")
+    if cls is not None and issubclass(cls, (ClosedLoopEnv, ClosedLoopVectorEnv)):
+        raise ValueError(f"{env_id} is a closed-loop env (for devoevo rl train); evolution evaluates whole "
+                         f"gaits: use a gait env such as DevoEvo/StarfishGait-v0 or DevoEvo/VoxelGait-v1")
 
 
 def _count(spec: dict, key: str, default=None, low: int = 1) -> int:
@@ -185,9 +186,8 @@ def load_experiment(path) -> dict:
             raise ValueError(f"{path}: missing setting {key!r}")
     if not isinstance(spec["out"], str) or not spec["out"].strip():
         raise ValueError(f"{path}: out is the experiment's folder, a path string, got {spec['out']!r}")
-    for key in ("episode_time",):
-        if key in spec and not is_number(spec[key]):
-            raise ValueError(f"{path}: {key} must be a number, got {spec[key]!r}")
+    if "episode_time" in spec and not is_number(spec["episode_time"]):
+        raise ValueError(f"{path}: episode_time must be a number, got {spec['episode_time']!r}")
     try:
         for key, low in (("generations", 1), ("checkpoint_every", 1)):
             _count(spec, key, 50, low)

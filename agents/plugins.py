@@ -109,3 +109,15 @@ def resolve_env_id(env_id: str) -> str:
         raise ValueError(f"env {env_id!r}: expected module:ENV-ID or path/to/file.py:ENV-ID")
     import_module_spec(module_part, "env")
     return name
+
+
+def env_class(env_id: str):
+    """The class a Gymnasium id's vector env (else its env) is made by, without making it, or None
+    if its entry point is not a class named by a string (a factory function, say)."""
+    import gymnasium as gym
+    from gymnasium.envs.registration import load_env_creator
+
+    spec = gym.spec(resolve_env_id(env_id))
+    entry = spec.vector_entry_point or spec.entry_point
+    creator = load_env_creator(entry) if isinstance(entry, str) else entry
+    return creator if isinstance(creator, type) else None

@@ -604,7 +604,7 @@ def test_what_a_folder_or_a_file_cannot_mean_is_refused(tmp_path, capsys):
         RunConfig(seed=1, generations=2, checkpoint_every=True)
     assert cli_main(["evolve", "--env", "DevoEvo/Starfish-v0", "--schedule", "adult", "--generations", "2",
                      "--seeds", "1", "--out", str(tmp_path / "closed"), "--quiet"]) == 2
-    assert "use DevoEvo/StarfishGait-v0" in capsys.readouterr().err
+    assert "is a closed-loop env" in capsys.readouterr().err
     assert cli_main(["evolve", "--schedule", "adult", "--generations", "2", "--seeds", "1", "--quiet",
                      "--out", str(tmp_path / "e.json")]) == 2                      # a file, not a folder
     assert "devoevo: error:" in capsys.readouterr().err

@@ -18,13 +18,12 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.envs.registration import load_env_creator
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 
 import devoevo_gym  # noqa: F401  (registers the ids)
-from agents.plugins import resolve_env_id
+from agents.plugins import env_class, resolve_env_id
 from agents.records import atomic_write, write_json_atomic
 from devoevo_gym.development import parse_generational
 from devoevo_gym.envs.base import GaitEnv, GaitVectorEnv
@@ -102,10 +101,8 @@ def make_sb3_vec_env(env_id: str = "DevoEvo/Starfish-v0", num_envs: int = 8, see
                      **env_kwargs) -> SB3VecEnv:
     """One of our batched vector envs, ready for SB3."""
     resolved = resolve_env_id(env_id)
-    spec = gym.spec(resolved)
-    creator = load_env_creator(spec.vector_entry_point or spec.entry_point) if isinstance(
-        spec.vector_entry_point or spec.entry_point, str) else None
-    if isinstance(creator, type) and issubclass(creator, (GaitEnv, GaitVectorEnv)):
+    cls = env_class(resolved)
+    if cls is not None and issubclass(cls, (GaitEnv, GaitVectorEnv)):
         raise ValueError(f"{env_id} is a gait env (one step is a whole open-loop episode, for evolution); "
                          f"reinforcement learning takes a closed-loop env such as DevoEvo/Starfish-v0 or "
                          f"DevoEvo/Voxel-v0")
