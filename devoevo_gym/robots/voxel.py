@@ -541,8 +541,9 @@ class VoxelRobot(Robot):
 
     def run_gaits(self, morphologies, genotypes, keys, on_frame=None) -> GaitResult:
         genes = decode(genotypes, self.encoding)
-        morphologies = [self.check_morphology(m) for m in morphologies]
-        for m in set(morphologies):
+        morphologies = [Morphology.coerce(m) for m in morphologies]
+        for m in set(morphologies):             # a generation's lanes share one or a few
+            self.check_morphology(m)
             _warn_outside_validated_range(m)
         if self.model == "voxelyze":
             return run_voxelyze_gaits(morphologies, genes, on_frame)
