@@ -5,6 +5,8 @@ at 40 paired seeds: the test, fixed before the runs").
 
     python examples/headline_test.py runs/science --record   # keep finished runs' values in docs/
 
+    python examples/headline_test.py runs/science --figure docs/science/headline/pairs.png
+
 Final fitness at generation 1000 (the mean of the ten best of generations 951-1000) of ``adult``
 and ``muscle0.5``, seed by seed: from the run folders where they are on this machine, else from
 the committed per-run values: seeds 1-20 in docs/science/figure3/final_fitness.csv, seeds 21-40
@@ -19,7 +21,8 @@ agree to the last digit, and a difference is an error, not a choice.  Then
 * replication: the same test on seeds 21-40 alone, at 0.01.
 
 Until all 40 pairs have reached generation 1000 it prints only how many have: looking at the
-p-value part-way would be a third look that the threshold does not allow for.
+p-value part-way would be a third look that the threshold does not allow for.  ``--figure``
+then draws the 40 pairs (each seed's pair, and the differences sorted).
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from pathlib import Path
 import pandas as pd
 from scipy import stats
 
-from agents.analysis import final_fitness
+from agents.analysis import figure_paired, final_fitness
 from agents.analysis.paper import as_of
 from agents.analysis.statistics import ALPHA, obrien_fleming, paired_test, paired_values
 from agents.records import load_records
@@ -115,6 +118,8 @@ def main(argv=None) -> int:
     parser.add_argument("study", type=Path, help="the experiment folder holding adult/ and muscle0.5/")
     parser.add_argument("--record", action="store_true",
                         help="add the finished runs of seeds 21-40 to docs/science/headline/final_fitness.csv")
+    parser.add_argument("--figure", type=Path, metavar="PNG",
+                        help="with all 40 pairs in, draw them here (and beside it as .svg)")
     args = parser.parse_args(argv)
     if args.record:
         print(f"recorded {record(args.study, RECORDED)} new run(s) in {RECORDED}")
@@ -137,6 +142,13 @@ def main(argv=None) -> int:
         print(f"{label}: muscle0.5 above adult in {test['higher']} of {test['n']} pairs, mean difference "
               f"{test['mean_difference']:+.1f} m ({100 * test['mean_difference'] / a.mean():+.0f} % of adult's "
               f"{a.mean():.0f} m), paired Wilcoxon p = {test['wilcoxon_p']:.3g}: {verdict} at {level:.4g}")
+    if args.figure:
+        figure = figure_paired(table, *CONDITIONS, groups={"seeds 1-20 (first look)": range(1, 21),
+                                                           "seeds 21-40 (replication)": range(21, 41)})
+        args.figure.parent.mkdir(parents=True, exist_ok=True)
+        for path in (args.figure.with_suffix(".png"), args.figure.with_suffix(".svg")):
+            figure.savefig(path, dpi=130)
+            print("figure:", path)
     return 0
 
 

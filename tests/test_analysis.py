@@ -759,7 +759,7 @@ def test_the_headline_test_records_finished_runs_and_checks_them_against_their_f
     assert recorded.read_text() == before
 
 
-def test_the_headline_test_on_40_pairs_applies_the_sequential_threshold(monkeypatch, capsys):
+def test_the_headline_test_on_40_pairs_applies_the_sequential_threshold(tmp_path, monkeypatch, capsys):
     """With 40 pairs in, the primary test is the paired Wilcoxon on all 40 against 0.0099, the
     replication the same on seeds 21-40 against 0.01 (known values made to fall between them)."""
     from scipy import stats
@@ -781,3 +781,36 @@ def test_the_headline_test_on_40_pairs_applies_the_sequential_threshold(monkeypa
     assert f"({gain:+.0f} % of adult's {adult.mean():.0f} m)" in out[1]
     assert ("not significant" in out[1]) == (p_all >= 0.00989) and out[1].endswith("at 0.009892")
     assert ("not significant" in out[2]) == (p_rep >= 0.01) and out[2].endswith("at 0.01")
+    # --figure draws the 40 pairs, each group (first look, replication) in its colour
+    figure = tmp_path / "figs" / "pairs.png"
+    assert module.main(["unused", "--figure", str(figure)]) == 0
+    assert figure.stat().st_size > 0 and figure.with_suffix(".svg").stat().st_size > 0
+
+
+def test_paired_figure_draws_each_seed_and_the_sorted_differences():
+    """figure_paired: a line per seed from reference to condition, bars of the sorted paired
+    differences coloured by group, and the paired Wilcoxon test in the title."""
+    from matplotlib.colors import to_rgba
+    from scipy import stats
+
+    from agents.analysis import figure_paired
+
+    reference = np.array([500.0, 420.0, 610.0, 380.0, 450.0, 530.0])
+    other = np.array([560.0, 400.0, 700.0, 455.0, 451.0, 610.0])
+    final = pd.DataFrame({"condition": ["adult"] * 6 + ["muscle0.5"] * 6, "seed": list(range(1, 7)) * 2,
+                          "final": np.concatenate([reference, other])})
+    fig = figure_paired(final, "adult", "muscle0.5", groups={"first": range(1, 4), "second": range(4, 7)})
+    left, right = fig.axes
+    lines = left.get_lines()
+    assert len(lines) == 6
+    for line, a, b in zip(lines, reference, other):
+        np.testing.assert_array_equal(line.get_ydata(), [a, b])
+    bars = right.patches
+    difference = other - reference
+    order = np.argsort(difference, kind="stable")
+    np.testing.assert_allclose([bar.get_height() for bar in bars], difference[order])
+    # seeds 1-3 are the first group (C0), 4-6 the second (C1)
+    expected = [to_rgba("C0") if order_i < 3 else to_rgba("C1") for order_i in order]
+    assert [bar.get_facecolor() for bar in bars] == expected
+    p = stats.wilcoxon(reference, other).pvalue
+    assert right.get_title() == f"5 of 6 pairs higher; paired Wilcoxon p = {p:.2g}"

@@ -18,7 +18,7 @@ Every public name is importable from ``agents.analysis`` itself.
 from agents.analysis.figures import (
     MIN_RUNS_FOR_BAND, figure_final_boxplots, figure_final_fitness_curves, figure_fitness_curves,
     figure_fitness_vs_evaluations, figure_genealogy_fitness, figure_genealogy_pca, figure_median_fitness,
-    figure_mutation_distance, figure_rolling_split, figure_runs, figure_trajectories, plot_fitness,
+    figure_mutation_distance, figure_paired, figure_rolling_split, figure_runs, figure_trajectories, plot_fitness,
 )
 from agents.analysis.measures import (
     FINAL_BEST, FINAL_WINDOW, ROLLING_BODY_LENGTHS, ancestry, best_per_generation, champion,
@@ -38,7 +38,7 @@ from agents.analysis.voxel import (
 __all__ = [
     "ALPHA", "FINAL_BEST", "FINAL_WINDOW", "MIN_RUNS_FOR_BAND", "ROLLING_BODY_LENGTHS", "ancestry", "as_of",
     "best_per_generation", "bootstrap_ci", "bootstrap_mean_band", "bootstrap_median_ci", "champion",
-    "champion_mutation_distances", "clipped_at_zero", "figure_final_boxplots", "figure_final_fitness_curves",
+    "champion_mutation_distances", "clipped_at_zero", "figure_final_boxplots", "figure_final_fitness_curves", "figure_paired",
     "figure_fitness_curves", "figure_fitness_vs_evaluations", "figure_genealogy_fitness", "figure_genealogy_pca",
     "figure_median_fitness", "figure_mutation_distance", "figure_rolling_split", "figure_runs",
     "figure_trajectories", "final_fitness", "final_fitness_curve", "genealogy_distance",

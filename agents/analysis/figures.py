@@ -171,6 +171,39 @@ def figure_final_boxplots(final: pd.DataFrame):
     return fig
 
 
+def figure_paired(final: pd.DataFrame, reference: str, condition: str, groups=None):
+    """Final fitness seed by seed: a line per seed from ``reference`` to ``condition`` (left), and
+    the paired differences sorted (right).  ``groups``: optional ``{label: seeds}``, each drawn in
+    its own colour (e.g. a first look and its replication)."""
+    plt = _plt()
+    table = final.pivot(index="seed", columns="condition", values="final")[[reference, condition]].dropna()
+    groups = groups or {"": table.index}
+    colour_of = {int(s): f"C{i}" for i, seeds in enumerate(groups.values()) for s in seeds}
+    fig, (left, right) = plt.subplots(1, 2, figsize=(9, 4), gridspec_kw={"width_ratios": [1, 1.6]})
+    for seed, row in table.iterrows():
+        left.plot([0, 1], [row[reference], row[condition]], color=colour_of.get(int(seed), "grey"),
+                  lw=0.9, alpha=0.7, marker="o", ms=3)
+    left.set_xticks([0, 1], [reference, condition])
+    left.set_xlim(-0.3, 1.3)
+    left.set_ylabel("final fitness (m)")
+    left.set_title("each seed's pair", fontsize=10)
+    difference = (table[condition] - table[reference]).sort_values()
+    right.bar(range(len(difference)), difference.to_numpy(),
+              color=[colour_of.get(int(s), "grey") for s in difference.index])
+    right.axhline(0, color="black", lw=0.8)
+    right.set_xticks([])
+    right.set_xlabel("pairs, sorted by the difference")
+    right.set_ylabel(f"{condition} − {reference} (m)")
+    t = paired_by_seed(final, reference, condition)
+    right.set_title(f"{t['higher']} of {t['n']} pairs higher; paired Wilcoxon p = {t['wilcoxon_p']:.2g}",
+                    fontsize=10)
+    handles = [plt.Line2D([], [], color=f"C{i}", lw=3) for i, label in enumerate(groups) if label]
+    if handles:
+        right.legend(handles, [label for label in groups if label], fontsize=8, loc="upper left")
+    fig.tight_layout()
+    return fig
+
+
 def figure_rolling_split(final: pd.DataFrame):
     """Final fitness split into rolling (grey) and non-rolling (colour) runs (Fig. 4D-F)."""
     plt = _plt()
