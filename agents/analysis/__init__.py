@@ -18,7 +18,8 @@ Every public name is importable from ``agents.analysis`` itself.
 from agents.analysis.figures import (
     MIN_RUNS_FOR_BAND, figure_final_boxplots, figure_final_fitness_curves, figure_fitness_curves,
     figure_fitness_vs_evaluations, figure_genealogy_fitness, figure_genealogy_pca, figure_median_fitness,
-    figure_mutation_distance, figure_paired, figure_rolling_split, figure_runs, figure_trajectories, plot_fitness,
+    figure_mutation_distance, figure_paired, figure_rolling_split, figure_runs, figure_trajectories,
+    plot_fitness,
 )
 from agents.analysis.measures import (
     FINAL_BEST, FINAL_WINDOW, ROLLING_BODY_LENGTHS, ancestry, best_per_generation, champion,
@@ -38,9 +39,9 @@ from agents.analysis.voxel import (
 __all__ = [
     "ALPHA", "FINAL_BEST", "FINAL_WINDOW", "MIN_RUNS_FOR_BAND", "ROLLING_BODY_LENGTHS", "ancestry", "as_of",
     "best_per_generation", "bootstrap_ci", "bootstrap_mean_band", "bootstrap_median_ci", "champion",
-    "champion_mutation_distances", "clipped_at_zero", "figure_final_boxplots", "figure_final_fitness_curves", "figure_paired",
+    "champion_mutation_distances", "clipped_at_zero", "figure_final_boxplots", "figure_final_fitness_curves",
     "figure_fitness_curves", "figure_fitness_vs_evaluations", "figure_genealogy_fitness", "figure_genealogy_pca",
-    "figure_median_fitness", "figure_mutation_distance", "figure_rolling_split", "figure_runs",
+    "figure_median_fitness", "figure_mutation_distance", "figure_paired", "figure_rolling_split", "figure_runs",
     "figure_trajectories", "final_fitness", "final_fitness_curve", "genealogy_distance",
     "genealogy_fitness_correlation", "genealogy_summary", "holm", "lineage_table", "mean_final_fitness_curve",
     "mean_with_ci", "paired_by_seed", "paired_rolling", "paired_test", "paired_values", "paper_tables",
