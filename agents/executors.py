@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import fcntl
 import os
+import signal
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -60,16 +61,32 @@ RAY_TASK_RETRIES = 10
 LOCK_WAIT_S = 60.0
 
 
-def _exit_with_parent(parent_pid: int) -> None:
-    """Pool-worker initializer: when the parent is killed (SIGTERM/SIGKILL do not
-    reach the workers, unlike Ctrl-C), stop instead of running on unattended;
-    the run resumes from its last checkpoint."""
+def _init_pool_worker(parent_pid: int) -> None:
+    """Pool-worker initializer.  Ctrl-C is the parent's to handle: a worker that took
+    the terminal's SIGINT itself would end its cohort with an error and start the
+    next one, while the parent waited for them all.  When the parent is killed
+    (SIGTERM/SIGKILL do not reach the workers), stop instead of running on
+    unattended; the run resumes from its last checkpoint."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
     def watch():
         while os.getppid() == parent_pid:
             time.sleep(1.0)
         os._exit(1)
 
     threading.Thread(target=watch, daemon=True).start()
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Kill a pool's workers now and drop its queued cohorts (``shutdown`` alone lets
+    the running ones finish).  Safe at any moment: a run killed anywhere resumes from
+    its last checkpoint (``tests/test_agents.py``, kill -9)."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())   # no public way before 3.14
+    for process in workers:
+        process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
+    for process in workers:
+        process.join()
 
 
 def _wait_for_locks(run_dirs, timeout: float) -> None:
@@ -240,18 +257,22 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
                 finished_cohort([d for _, d in cohort], run_cohort(cohort, on_generation=tick))
         elif executor == "local":
             with ProcessPoolExecutor(max_workers=int(workers), mp_context=get_context("spawn"),
-                                     initializer=_exit_with_parent, initargs=(os.getpid(),)) as pool:
+                                     initializer=_init_pool_worker, initargs=(os.getpid(),)) as pool:
                 futures = {pool.submit(_run_task, [c.to_dict() for c, _ in cohort], [d for _, d in cohort], threads):
                            [d for _, d in cohort] for cohort in groups}
                 waiting = set(futures)
-                while waiting:
-                    finished, waiting = wait(waiting, timeout=POLL_S, return_when=FIRST_COMPLETED)
-                    for f in finished:
-                        if f.exception() is not None:
-                            finished_cohort(futures[f], [f.exception()] * len(futures[f]))
-                        else:
-                            finished_cohort(futures[f], f.result())
-                    progress.update(done)
+                try:
+                    while waiting:
+                        finished, waiting = wait(waiting, timeout=POLL_S, return_when=FIRST_COMPLETED)
+                        for f in finished:
+                            if f.exception() is not None:
+                                finished_cohort(futures[f], [f.exception()] * len(futures[f]))
+                            else:
+                                finished_cohort(futures[f], f.result())
+                        progress.update(done)
+                except BaseException:
+                    _stop_workers(pool)     # Ctrl-C: leaving the block would wait for every cohort
+                    raise
         else:
             _run_ray(groups, workers, address, finished_cohort, lambda: progress.update(done), threads)
     finally:

@@ -186,6 +186,43 @@ def test_pool_workers_stop_when_their_parent_is_killed(tmp_path):
     assert generations() == before
 
 
+@pytest.mark.parametrize("to_group", [True, False], ids=["ctrl-c", "kill-int-parent"])
+def test_ctrl_c_stops_a_pool_of_workers_at_once(tmp_path, to_group):
+    """Ctrl-C (SIGINT to the whole process group) or SIGINT to the parent alone: the
+    command ends within seconds with its resume message, and no worker runs on (the
+    pool used to wait for every cohort, queued ones included, to finish)."""
+    out = tmp_path / "runs"
+    cmd = [sys.executable, "-m", "agents.cli", "evolve", "--schedule", "adult", "--generations", "100000",
+           "--seeds", "1-3", "--workers", "2", "--cohort-lanes", "1", "--population", "1+2",
+           "--episode-time", "12", "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    runs = [out / f"seed_000{seed}" for seed in (1, 2, 3)]
+    deadline = time.time() + 120
+    while time.time() < deadline and sum((r / records.PROGRESS).exists() for r in runs) < 2:
+        time.sleep(0.05)
+    assert proc.poll() is None
+    if to_group:
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGINT)
+    started = time.time()
+    try:
+        assert proc.wait(timeout=30) == 130
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert time.time() - started < 10
+    assert "interrupted; rerun the same command to resume" in proc.stderr.read()
+
+    def generations():
+        return [run_state(r)["generation"] for r in runs]
+
+    before = generations()
+    time.sleep(2.0)
+    assert generations() == before
+
+
 def test_refuses_a_folder_of_another_config(tmp_path):
     run = run_evolution(fast_config(generations=2), tmp_path / "r")
     with pytest.raises(records.RunFolderError, match="different config.*schedule"):
