@@ -195,8 +195,9 @@ def test_ctrl_c_stops_a_pool_of_workers_at_once(tmp_path, to_group):
     cmd = [sys.executable, "-m", "agents.cli", "evolve", "--schedule", "adult", "--generations", "100000",
            "--seeds", "1-3", "--workers", "2", "--cohort-lanes", "1", "--population", "1+2",
            "--episode-time", "12", "--out", str(out), "--quiet"]
+    # a shell's background job (CI's, say) ignores SIGINT, and so would its children
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     runs = [out / f"seed_000{seed}" for seed in (1, 2, 3)]
     deadline = time.time() + 120
     while time.time() < deadline and sum((r / records.PROGRESS).exists() for r in runs) < 2:
