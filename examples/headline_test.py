@@ -34,7 +34,7 @@ from pathlib import Path
 import pandas as pd
 from scipy import stats
 
-from agents.analysis import figure_paired, final_fitness
+from agents.analysis import figure_paired, final_fitness, save_figure
 from agents.analysis.paper import as_of
 from agents.analysis.statistics import ALPHA, obrien_fleming, paired_test, paired_values
 from agents.records import load_records
@@ -145,9 +145,7 @@ def main(argv=None) -> int:
     if args.figure:
         figure = figure_paired(table, *CONDITIONS, groups={"seeds 1-20 (first look)": range(1, 21),
                                                            "seeds 21-40 (replication)": range(21, 41)})
-        args.figure.parent.mkdir(parents=True, exist_ok=True)
-        for path in (args.figure.with_suffix(".png"), args.figure.with_suffix(".svg")):
-            figure.savefig(path, dpi=130)
+        for path in save_figure(figure, args.figure.parent, args.figure.stem):
             print("figure:", path)
     return 0
 

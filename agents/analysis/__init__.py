@@ -19,7 +19,7 @@ from agents.analysis.figures import (
     MIN_RUNS_FOR_BAND, figure_final_boxplots, figure_final_fitness_curves, figure_fitness_curves,
     figure_fitness_vs_evaluations, figure_genealogy_fitness, figure_genealogy_pca, figure_median_fitness,
     figure_mutation_distance, figure_paired, figure_rolling_split, figure_runs, figure_trajectories,
-    plot_fitness,
+    plot_fitness, save_figure,
 )
 from agents.analysis.measures import (
     FINAL_BEST, FINAL_WINDOW, ROLLING_BODY_LENGTHS, ancestry, best_per_generation, champion,
@@ -46,5 +46,5 @@ __all__ = [
     "genealogy_fitness_correlation", "genealogy_summary", "holm", "lineage_table", "mean_final_fitness_curve",
     "mean_with_ci", "paired_by_seed", "paired_rolling", "paired_test", "paired_values", "paper_tables",
     "PaperTables", "pca", "plot_fitness", "population_best", "population_best_at", "render_report",
-    "render_voxel_report", "report", "rolling_mean", "stars", "tost_paired", "voxel_report", "voxel_tables", "VoxelTables",
+    "render_voxel_report", "report", "rolling_mean", "save_figure", "stars", "tost_paired", "voxel_report", "voxel_tables", "VoxelTables",
 ]

@@ -27,7 +27,8 @@ def _plt():
     return plt
 
 
-def _save(fig, out: Path, name: str, formats=("png", "svg")) -> list[Path]:
+def save_figure(fig, out: Path, name: str, formats=("png", "svg")) -> list[Path]:
+    """Write ``fig`` as ``out/name.png`` and ``.svg`` (folders made as needed), then close it."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for ext in formats:
@@ -171,10 +172,10 @@ def figure_final_boxplots(final: pd.DataFrame):
     return fig
 
 
-def figure_paired(final: pd.DataFrame, reference: str, condition: str, groups=None):
+def figure_paired(final: pd.DataFrame, reference: str, condition: str, groups=None, unit: str = "m"):
     """Final fitness seed by seed: a line per seed from ``reference`` to ``condition`` (left), and
     the paired differences sorted (right).  ``groups``: optional ``{label: seeds}``, each drawn in
-    its own colour (e.g. a first look and its replication)."""
+    its own colour (e.g. a first look and its replication); ``unit``: of the fitness."""
     plt = _plt()
     table = final.pivot(index="seed", columns="condition", values="final")[[reference, condition]].dropna()
     groups = groups or {"": table.index}
@@ -185,7 +186,7 @@ def figure_paired(final: pd.DataFrame, reference: str, condition: str, groups=No
                   lw=0.9, alpha=0.7, marker="o", ms=3)
     left.set_xticks([0, 1], [reference, condition])
     left.set_xlim(-0.3, 1.3)
-    left.set_ylabel("final fitness (m)")
+    left.set_ylabel(f"final fitness ({unit})")
     left.set_title("each seed's pair", fontsize=10)
     difference = (table[condition] - table[reference]).sort_values()
     right.bar(range(len(difference)), difference.to_numpy(),
@@ -193,7 +194,7 @@ def figure_paired(final: pd.DataFrame, reference: str, condition: str, groups=No
     right.axhline(0, color="black", lw=0.8)
     right.set_xticks([])
     right.set_xlabel("pairs, sorted by the difference")
-    right.set_ylabel(f"{condition} − {reference} (m)")
+    right.set_ylabel(f"{condition} − {reference} ({unit})")
     t = paired_by_seed(final, reference, condition)
     right.set_title(f"{t['higher']} of {t['n']} pairs higher; paired Wilcoxon p = {t['wilcoxon_p']:.2g}",
                     fontsize=10)

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from agents.analysis.figures import (
-    _save, figure_final_boxplots, figure_final_fitness_curves, figure_fitness_vs_evaluations,
+    save_figure, figure_final_boxplots, figure_final_fitness_curves, figure_fitness_vs_evaluations,
     figure_genealogy_fitness, figure_genealogy_pca, figure_mutation_distance, figure_rolling_split, figure_runs,
 )
 from agents.analysis.measures import (
@@ -356,7 +356,7 @@ def report(condition_dirs, out, at: int | None = None, pairs=(), development=Non
         "fig7c_fitness_vs_evaluations": figure_fitness_vs_evaluations(t.frame),
     }
     for name, fig in figures.items():
-        _save(fig, out, name)
+        save_figure(fig, out, name)
     (out / "report.md").write_text(render_report(t, figures))
     t.final.to_csv(out / "final_fitness.csv", index=False)
     mean_final_fitness_curve(t.curves).to_csv(out / "final_fitness_curve.csv", index_label="generation")

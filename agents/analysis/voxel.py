@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from agents.analysis.figures import (_save, figure_champions, figure_discovery, figure_median_fitness,
+from agents.analysis.figures import (save_figure, figure_champions, figure_discovery, figure_median_fitness,
                                      figure_trajectories)
 from agents.analysis.measures import (BEHAVIOURS, HIGH_ROLLING_BODY_LENGTHS, ROLLING_BODY_LENGTHS, _conditions,
                                       clipped_at_zero, cost_matched_generation, cumulative_evaluations,
@@ -307,7 +307,7 @@ def voxel_report(condition_dirs, out, development_end=None, reference=None, at=N
                "champions": figure_champions(tables.champions),
                "discovery": figure_discovery(tables.runs)}
     for name, fig in figures.items():
-        _save(fig, out, name)
+        save_figure(fig, out, name)
     (out / "report.md").write_text(render_voxel_report(tables, figures))
     tables.signed.to_csv(out / "population_best.csv", index=False)
     tables.runs.to_csv(out / "runs.csv", index=False)
