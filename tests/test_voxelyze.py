@@ -1,6 +1,10 @@
 """Physical behaviour of the Voxelyze port (devoevo_gym.physics.voxelyze)."""
 
+import importlib.util
 import itertools
+import os
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -367,3 +371,53 @@ def test_voxelgait_v1_is_the_port_and_passes_the_env_checkers():
     check_env(env.unwrapped, skip_render_check=False)
     sb3_env_checker = pytest.importorskip("stable_baselines3.common.env_checker")    # the [rl] extra
     sb3_env_checker.check_env(gym.make("DevoEvo/VoxelGait-v1").unwrapped, warn=True)
+
+
+def _real_voxelyze_module():
+    """examples/real_voxelyze.py, which runs our gaits in the real Voxelyze."""
+    path = Path(__file__).parents[1] / "examples" / "real_voxelyze.py"
+    spec = importlib.util.spec_from_file_location("real_voxelyze", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_vxa_genes_are_the_ports_gait():
+    """The gene values examples/real_voxelyze.py writes into VXA files, sized by Voxelyze's
+    max(MinTempFact, 1 + GrowthAmplitude v) on each of Kriegman's cells [X, Y, Z], are the sizes
+    and phases that the voxel robot gives the port, voxel by voxel."""
+    from devoevo_gym.robots import voxel as vx
+
+    rv = _real_voxelyze_module()
+    genotype = np.random.default_rng(3).uniform(0, 1, vx.n_genes("evo"))
+    sizes, phases = rv.vxa_states(genotype)
+    assert sizes.shape == phases.shape == vz.KRIEGMAN_SHAPE
+    genes = vx.decode(genotype)
+    port_sizes = vz.from_lattice_order(genes["size_start"])[0]      # Voxelyze's voxel order
+    port_phases = vz.from_lattice_order(genes["phase_start"])[0]
+    for i, (X, Y, Z) in enumerate(vz.kriegman_cells()):
+        assert max(0.25, 1 + 0.75 * sizes[X, Y, Z]) == port_sizes[i]
+        assert phases[X, Y, Z] == port_phases[i]
+    assert np.array_equal(sizes, sizes[::-1])                      # mirrored across his X
+    assert len(np.unique(phases)) == phases.size                   # one phase per voxel
+
+
+@pytest.mark.skipif("DEVOEVO_VOXELYZE_SOURCE" not in os.environ,
+                    reason="set DEVOEVO_VOXELYZE_SOURCE to a checkout of skriegman/how-devo-can-guide-evo")
+def test_a_rolling_gait_travels_as_far_in_the_real_voxelyze(tmp_path):
+    """Gaits at mass 0.1, one of them rolling (seed 3's sixth: 23 turns, 32.8 body lengths), in the
+    real Voxelyze built from Kriegman's sources travel what the port says, to 1e-9 body lengths
+    (needs g++, make and the sources)."""
+    from devoevo_gym import Morphology
+    from devoevo_gym.robots import voxel as vx
+
+    rv = _real_voxelyze_module()
+    source = Path(os.environ["DEVOEVO_VOXELYZE_SOURCE"])
+    driver = rv.build(source, tmp_path)
+    sys.path.insert(0, str(source))                          # evosoro's VXA writer
+    genotypes = np.random.default_rng(3).uniform(0, 1, (8, vx.n_genes("evo"))).astype(np.float32).astype(float)
+    ours = vx.run_voxelyze_gaits([Morphology(mass=0.1)] * 8, vx.decode(genotypes))
+    assert ours.rolled[5] and not ours.rolled[0]
+    for i in (0, 5):
+        real = rv.final_dist_y(driver, rv.write_vxa(tmp_path, i, genotypes[i], 0.1)) / 4
+        assert real == pytest.approx(ours.distance[i], abs=1e-9)
