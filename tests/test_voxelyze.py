@@ -1,9 +1,7 @@
 """Physical behaviour of the Voxelyze port (devoevo_gym.physics.voxelyze)."""
 
-import importlib.util
 import itertools
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -373,22 +371,13 @@ def test_voxelgait_v1_is_the_port_and_passes_the_env_checkers():
     sb3_env_checker.check_env(gym.make("DevoEvo/VoxelGait-v1").unwrapped, warn=True)
 
 
-def _real_voxelyze_module():
-    """examples/real_voxelyze.py, which runs our gaits in the real Voxelyze."""
-    path = Path(__file__).parents[1] / "examples" / "real_voxelyze.py"
-    spec = importlib.util.spec_from_file_location("real_voxelyze", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_the_vxa_genes_are_the_ports_gait():
-    """The gene values examples/real_voxelyze.py writes into VXA files, sized by Voxelyze's
-    max(MinTempFact, 1 + GrowthAmplitude v) on each of Kriegman's cells [X, Y, Z], are the sizes
-    and phases that the voxel robot gives the port, voxel by voxel."""
+    """The gene values written into VXA files for the real Voxelyze (benchmarks.real_voxelyze),
+    sized by its max(MinTempFact, 1 + GrowthAmplitude v) on each of Kriegman's cells [X, Y, Z],
+    are the sizes and phases that the voxel robot gives the port, voxel by voxel."""
+    from devoevo_gym.benchmarks import real_voxelyze as rv
     from devoevo_gym.robots import voxel as vx
 
-    rv = _real_voxelyze_module()
     genotype = np.random.default_rng(3).uniform(0, 1, vx.n_genes("evo"))
     sizes, phases = rv.vxa_states(genotype)
     assert sizes.shape == phases.shape == vz.KRIEGMAN_SHAPE
@@ -409,15 +398,14 @@ def test_a_rolling_gait_travels_as_far_in_the_real_voxelyze(tmp_path):
     real Voxelyze built from Kriegman's sources travel what the port says, to 1e-9 body lengths
     (needs g++, make and the sources)."""
     from devoevo_gym import Morphology
+    from devoevo_gym.benchmarks import real_voxelyze as rv
     from devoevo_gym.robots import voxel as vx
 
-    rv = _real_voxelyze_module()
     source = Path(os.environ["DEVOEVO_VOXELYZE_SOURCE"])
     driver = rv.build(source, tmp_path)
-    sys.path.insert(0, str(source))                          # evosoro's VXA writer
     genotypes = np.random.default_rng(3).uniform(0, 1, (8, vx.n_genes("evo"))).astype(np.float32).astype(float)
     ours = vx.run_voxelyze_gaits([Morphology(mass=0.1)] * 8, vx.decode(genotypes))
     assert ours.rolled[5] and not ours.rolled[0]
     for i in (0, 5):
-        real = rv.final_dist_y(driver, rv.write_vxa(tmp_path, i, genotypes[i], 0.1)) / 4
+        real = rv.final_dist_y(driver, rv.write_vxa(source, tmp_path, i, genotypes[i], 0.1)) / vz.BODY_LENGTH_VOXELS
         assert real == pytest.approx(ours.distance[i], abs=1e-9)

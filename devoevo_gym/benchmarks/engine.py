@@ -9,7 +9,8 @@ for the default solver at batch sizes 1, 20, 64 and 256 and for the paper's
 literal setting at batch 20 (and the default at mass 1/8, whose rigid links
 take 8 substeps, and on a batch of 20 different morphologies, which cannot share their
 coefficients as a generation's robots do), spring updates per second, a 10.5 s voxel-robot
-evaluation at batch 30 (both solvers) and on the port of Voxelyze (``model="voxelyze"``, batch 31), the start-up time of a fresh process
+evaluation at batch 30 (both solvers) and on the port of Voxelyze (``model="voxelyze"``, batch 31;
+with ``--voxelyze-source``, beside the real Voxelyze built from Kriegman's sources), the start-up time of a fresh process
 (numba's on-disk cache), and each peer at its converged setting and at one
 substep: all as ratios to the default solver at batch 20, medians of repeats.
 """
@@ -21,6 +22,7 @@ import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -116,6 +118,9 @@ def main(argv=None):
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     parser.add_argument("--no-peers", action="store_true", help="skip pymunk and Box2D")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--voxelyze-source", type=Path, metavar="CHECKOUT",
+                        help="also time the real Voxelyze, built from a checkout of skriegman/how-devo-can-guide-evo "
+                             "(needs g++ and make)")
     parser.add_argument("--quick", action="store_true", help="batches 1 and 20, one repeat, no voxel or start-up "
                                                              "(a smoke test, not a measurement)")
     args = parser.parse_args(argv)
@@ -156,6 +161,15 @@ def main(argv=None):
             label = "voxel robot, model=voxelyze, batch 31" + ("" if mass == 1 else f", mass {mass:g}")
             print(f"{label:44s} {v['s_per_eval'] * 1e3:12.2f} {1 / v['s_per_eval']:13.1f} {'':13s} "
                   f"{v['s_per_eval'] / reference:13.2f}x")
+            if args.voxelyze_source is not None:
+                from devoevo_gym.benchmarks import real_voxelyze
+                from devoevo_gym.robots import voxel as vx
+
+                n = 2                       # the port's first gaits, one Voxelyze process each
+                genotypes = np.random.default_rng(0).random((31, vx.n_genes("evo")))[:n]
+                real = real_voxelyze.run_gaits(genotypes, mass, args.voxelyze_source)["cpu_s"] / n
+                print(f"{'  Voxelyze 0.9 itself (g++ -O2), one gait':44s} {real * 1e3:12.2f} {1 / real:13.1f} "
+                      f"{'':13s} {real / reference:13.2f}x   the port: {real / v['s_per_eval']:.1f}x less CPU")
 
     if not args.no_peers:
         from devoevo_gym.benchmarks import peers
