@@ -5,8 +5,8 @@
 
 For each run of each condition folder: its champion (or, with ``--last-generation``, every
 evaluation of its last recorded generation) is written as a VXA file by evosoro's own
-``write_voxelyze_file`` with the settings of Kriegman's ``Evo.py`` (density scaled by the run's
-mass), simulated by Voxelyze built from that repository, and its ``finalDistY`` / 4 (in full
+``write_voxelyze_file`` with the settings of Kriegman's ``Evo.py`` or ``Evo_Devo.py`` (density
+scaled by the mass the gait was evaluated at), simulated by Voxelyze built from that repository, and its ``finalDistY`` / 4 (in full
 precision) set beside the fitness our port recorded (``devoevo_gym.benchmarks.real_voxelyze``).
 Needs g++ and make.
 """
@@ -27,11 +27,14 @@ from devoevo_gym.registry import registered_kwargs
 
 
 def gaits(condition_dir, last_generation: bool):
-    """(seed, generation, recorded fitness, turns, genotype as the env saw it, mass) of the runs' gaits."""
+    """(seed, generation, recorded fitness, turns, genotype as the env saw it, mass, encoding) of the
+    runs' gaits."""
     runs = [migrations.read_config(run)[0]["run"] for run in sorted(Path(condition_dir).glob("seed_*"))]
     kwargs = [{**registered_kwargs(run["env_id"]), **run["env_kwargs"]} for run in runs]
-    if not runs or any((k.get("model", "lattice"), k.get("encoding", "evo")) != ("voxelyze", "evo") for k in kwargs):
-        raise SystemExit(f"{condition_dir}: not a folder of evo runs on model='voxelyze'")
+    encodings = {k.get("encoding", "evo") for k in kwargs}
+    if not runs or any(k.get("model", "lattice") != "voxelyze" for k in kwargs) or len(encodings) != 1:
+        raise SystemExit(f"{condition_dir}: not a folder of runs on model='voxelyze' of one encoding")
+    encoding = encodings.pop()
     frame = load_records(condition_dir)
     if last_generation:
         last = frame[frame.generation == frame.groupby("seed").generation.transform("max")]
@@ -43,12 +46,13 @@ def gaits(condition_dir, last_generation: bool):
             rows.append(run[run.fitness == champion.fitness].iloc[0])
     for row in rows:
         genotype = np.asarray(row.genotype, np.float32).astype(np.float64)      # float32, as the env saw it
-        yield int(row.seed), int(row.generation), float(row.fitness), float(row.revolutions), genotype, float(row.mass)
+        yield (int(row.seed), int(row.generation), float(row.fitness), float(row.revolutions), genotype,
+               float(row.mass), encoding)
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("dirs", nargs="+", help="condition folders of evo runs on model='voxelyze'")
+    parser.add_argument("dirs", nargs="+", help="condition folders of runs on model='voxelyze'")
     parser.add_argument("--source", type=Path, required=True, help="a checkout of skriegman/how-devo-can-guide-evo")
     parser.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR)
     parser.add_argument("--last-generation", action="store_true",
@@ -64,10 +68,10 @@ def main():
         folder = Path(tmp)
         for d in args.dirs:
             todo = list(gaits(d, args.last_generation))
-            vxas = [write_vxa(source, folder, i, g[4], g[5]) for i, g in enumerate(todo)]
+            vxas = [write_vxa(source, folder, i, *g[4:]) for i, g in enumerate(todo)]
             theirs = np.array(list(pool.map(lambda vxa: final_dist_y(driver, vxa), vxas))) / 4.0
             ours = np.array([g[2] for g in todo])
-            for (seed, generation, fitness, turns, _, _), real in zip(todo, theirs):
+            for (seed, generation, fitness, turns, *_), real in zip(todo, theirs):
                 print(f"{Path(d).name} seed {seed} generation {generation}: ours {fitness:.5f} body lengths "
                       f"({turns:.1f} turns), Voxelyze {real:.5f}")
             worst = np.abs(theirs - ours)

@@ -371,32 +371,42 @@ def test_voxelgait_v1_is_the_port_and_passes_the_env_checkers():
     sb3_env_checker.check_env(gym.make("DevoEvo/VoxelGait-v1").unwrapped, warn=True)
 
 
-def test_the_vxa_genes_are_the_ports_gait():
+@pytest.mark.parametrize("encoding", ["evo", "evo-devo"])
+def test_the_vxa_genes_are_the_ports_gait(encoding):
     """The gene values written into VXA files for the real Voxelyze (benchmarks.real_voxelyze),
     sized by its max(MinTempFact, 1 + GrowthAmplitude v) on each of Kriegman's cells [X, Y, Z],
-    are the sizes and phases that the voxel robot gives the port, voxel by voxel."""
+    are the start and end sizes and phases that the voxel robot gives the port, voxel by voxel."""
     from devoevo_gym.benchmarks import real_voxelyze as rv
     from devoevo_gym.robots import voxel as vx
 
-    genotype = np.random.default_rng(3).uniform(0, 1, vx.n_genes("evo"))
-    sizes, phases = rv.vxa_states(genotype)
-    assert sizes.shape == phases.shape == vz.KRIEGMAN_SHAPE
-    genes = vx.decode(genotype)
-    port_sizes = vz.from_lattice_order(genes["size_start"])[0]      # Voxelyze's voxel order
-    port_phases = vz.from_lattice_order(genes["phase_start"])[0]
+    genotype = np.random.default_rng(3).uniform(0, 1, vx.n_genes(encoding))
+    layers = rv.vxa_layers(genotype, encoding)
+    tags = {"evo": ["InitialVoxelSize", "PhaseOffset"],
+            "evo-devo": ["InitialVoxelSize", "FinalVoxelSize", "PhaseOffset", "FinalPhaseOffset"]}[encoding]
+    assert list(layers) == tags
+    genes = {k: vz.from_lattice_order(v)[0] for k, v in vx.decode(genotype, encoding).items()}   # Voxelyze's order
+    start_size, start_phase = layers["InitialVoxelSize"], layers["PhaseOffset"]
+    end_size = layers.get("FinalVoxelSize", start_size)
+    end_phase = layers.get("FinalPhaseOffset", start_phase)
     for i, (X, Y, Z) in enumerate(vz.kriegman_cells()):
-        assert max(0.25, 1 + 0.75 * sizes[X, Y, Z]) == port_sizes[i]
-        assert phases[X, Y, Z] == port_phases[i]
-    assert np.array_equal(sizes, sizes[::-1])                      # mirrored across his X
-    assert len(np.unique(phases)) == phases.size                   # one phase per voxel
+        assert max(0.25, 1 + 0.75 * start_size[X, Y, Z]) == genes["size_start"][i]
+        assert max(0.25, 1 + 0.75 * end_size[X, Y, Z]) == genes["size_end"][i]
+        assert start_phase[X, Y, Z] == genes["phase_start"][i]
+        assert end_phase[X, Y, Z] == genes["phase_end"][i]
+    for layer in layers.values():
+        assert layer.shape == vz.KRIEGMAN_SHAPE
+    assert np.array_equal(start_size, start_size[::-1]) and np.array_equal(end_size, end_size[::-1])   # mirrored
+    assert len(np.unique(start_phase)) == start_phase.size                                           # one per voxel
+    with pytest.raises(ValueError, match="genes"):
+        rv.vxa_layers(genotype[:-1], encoding)
 
 
 @pytest.mark.skipif("DEVOEVO_VOXELYZE_SOURCE" not in os.environ,
                     reason="set DEVOEVO_VOXELYZE_SOURCE to a checkout of skriegman/how-devo-can-guide-evo")
 def test_a_rolling_gait_travels_as_far_in_the_real_voxelyze(tmp_path):
-    """Gaits at mass 0.1, one of them rolling (seed 3's sixth: 23 turns, 32.8 body lengths), in the
-    real Voxelyze built from Kriegman's sources travel what the port says, to 1e-9 body lengths
-    (needs g++, make and the sources)."""
+    """Gaits at mass 0.1, one of them rolling (seed 3's sixth: 23 turns, 32.8 body lengths), and an
+    adult evo-devo gait, in the real Voxelyze built from Kriegman's sources travel what the port
+    says, to 1e-9 body lengths (needs g++, make and the sources)."""
     from devoevo_gym import Morphology
     from devoevo_gym.benchmarks import real_voxelyze as rv
     from devoevo_gym.robots import voxel as vx
@@ -409,3 +419,8 @@ def test_a_rolling_gait_travels_as_far_in_the_real_voxelyze(tmp_path):
     for i in (0, 5):
         real = rv.final_dist_y(driver, rv.write_vxa(source, tmp_path, i, genotypes[i], 0.1)) / vz.BODY_LENGTH_VOXELS
         assert real == pytest.approx(ours.distance[i], abs=1e-9)
+    # and an evo-devo gait, grown within its episode
+    genotype = np.random.default_rng(4).uniform(0, 1, (1, vx.n_genes("evo-devo"))).astype(np.float32).astype(float)
+    ours = vx.run_voxelyze_gaits([Morphology()], vx.decode(genotype, "evo-devo"))
+    real = rv.run_gaits(genotype, 1.0, source, build_dir=tmp_path, encoding="evo-devo")["distance"]
+    assert real[0] == pytest.approx(ours.distance[0], abs=1e-9)

@@ -3,9 +3,10 @@
 Kriegman, Cheney & Bongard's repository (``skriegman/how-devo-can-guide-evo``) holds Voxelyze 0.9's
 C++ sources and evosoro, which writes his VXA files.  :func:`build` compiles that Voxelyze (g++ -O2,
 its own ``Voxelyze/Makefile``) and a driver with the loop of its ``voxelyzeMain/main.cpp``;
-:func:`write_vxa` writes an evo gait's VXA file with evosoro's own ``write_voxelyze_file`` and the
-settings of his ``Evo.py``; :func:`final_dist_y` runs it.  None of his code is in this package: it is
-read from the checkout given, at run time.  Needs g++ and make.
+:func:`write_vxa` writes a gait's VXA file with evosoro's own ``write_voxelyze_file`` and the
+settings of his ``Evo.py`` (evo) or ``Evo_Devo.py`` (evo-devo); :func:`final_dist_y` runs it.
+None of his code is in this package: it is read from the checkout given, at run time.  Needs g++
+and make.
 
     python examples/real_voxelyze.py --source <checkout> runs/voxelyze/adult     # evolved gaits
     python -m devoevo_gym.benchmarks.engine --voxelyze-source <checkout>          # its speed
@@ -85,24 +86,40 @@ def build(source: Path, build_dir: Path) -> Path:
     return driver
 
 
-def vxa_states(genotype) -> tuple[np.ndarray, np.ndarray]:
-    """An evo genotype (normalised genes) -> the gene values v in [-1, 1] that the VXA file holds
-    for each of Kriegman's cells, as (4, 4, 3) arrays indexed [X, Y, Z] (evosoro's ``state``):
-    ``InitialVoxelSize`` (the size genes mirrored onto every voxel) and ``PhaseOffset``."""
+def vxa_layers(genotype, encoding: str = "evo") -> OrderedDict:
+    """A genotype (normalised genes) -> the gene values v in [-1, 1] that its VXA file holds for
+    each of Kriegman's cells, by tag, as (4, 4, 3) arrays indexed [X, Y, Z] (evosoro's ``state``),
+    in the order his ``Evo.py`` (``InitialVoxelSize``, ``PhaseOffset``) or ``Evo_Devo.py`` (with
+    ``FinalVoxelSize`` after the first and ``FinalPhaseOffset`` after the second) writes them.
+    Size genes are mirrored onto every voxel."""
     v = 2.0 * np.asarray(genotype, np.float64) - 1.0
-    n_sizes = vx.n_genes("evo") - int(np.prod(vx.LATTICE))
+    if v.shape != (vx.n_genes(encoding),):
+        raise ValueError(f"an {encoding!r} genotype has {vx.n_genes(encoding)} genes, got shape {v.shape}")
+    n = int(np.prod(vx.LATTICE))
+    n_sizes = vx.n_genes("evo") - n
     X, Y, Z = vz.KRIEGMAN_SHAPE
 
     def cells(values_in_lattice_order):
         # Voxelyze's order (X fastest, then Y, then Z) -> [X, Y, Z]
         return vz.from_lattice_order(values_in_lattice_order).reshape(Z, Y, X).transpose(2, 1, 0)
 
-    return cells(v[:n_sizes][vx.mirror_index()]), cells(v[n_sizes:][vx.kriegman_index()])
+    def sizes(block):
+        return cells(block[vx.mirror_index()])
+
+    def phases(block):
+        return cells(block[vx.kriegman_index()])
+
+    if encoding == "evo":
+        return OrderedDict([("InitialVoxelSize", sizes(v[:n_sizes])), ("PhaseOffset", phases(v[n_sizes:]))])
+    return OrderedDict([("InitialVoxelSize", sizes(v[:n_sizes])), ("FinalVoxelSize", sizes(v[n_sizes:2 * n_sizes])),
+                        ("PhaseOffset", phases(v[2 * n_sizes:2 * n_sizes + n])),
+                        ("FinalPhaseOffset", phases(v[2 * n_sizes + n:]))])
 
 
-def write_vxa(source: Path, folder: Path, ident: int, genotype, mass: float) -> Path:
-    """The VXA file that evosoro (in the checkout ``source``) writes for this evo gait under
-    Kriegman's ``Evo.py``, with the density times ``mass``; returns its path in ``folder``."""
+def write_vxa(source: Path, folder: Path, ident: int, genotype, mass: float, encoding: str = "evo") -> Path:
+    """The VXA file that evosoro (in the checkout ``source``) writes for this gait under Kriegman's
+    ``Evo.py`` or ``Evo_Devo.py`` (the same settings), with the density times ``mass``; returns its
+    path in ``folder``."""
     if str(source) not in sys.path:
         sys.path.insert(0, str(source))
     from evosoro.base import Env, Sim
@@ -111,11 +128,10 @@ def write_vxa(source: Path, folder: Path, ident: int, genotype, mass: float) -> 
     sim = Sim(dt_frac=0.35, simulation_time=10.5, min_temp_fact=0.25, fitness_eval_init_time=0.5)
     env = Env(temp_amp=39)
     env.add_param("growth_amplitude", 0.75, "<GrowthAmplitude>")
-    sizes, phases = vxa_states(genotype)
     mapping = OrderedDict(
-        (name, {"tag": tag, "env_kws": None, "params": None, "age_zero_overwrite": None,
-                "switch_proportion": 0, "output_type": float, "state": state})
-        for name, tag, state in (("init_size", "<InitialVoxelSize>", sizes), ("init_offset", "<PhaseOffset>", phases)))
+        (tag, {"tag": f"<{tag}>", "env_kws": None, "params": None, "age_zero_overwrite": None,
+               "switch_proportion": 0, "output_type": float, "state": state})
+        for tag, state in vxa_layers(genotype, encoding).items())
     individual = SimpleNamespace(id=ident, age=1, genotype=SimpleNamespace(orig_size_xyz=vz.KRIEGMAN_SHAPE,
                                                                            to_phenotype_mapping=mapping))
     (folder / "voxelyzeFiles").mkdir(parents=True, exist_ok=True)
@@ -137,13 +153,13 @@ def final_dist_y(driver: Path, vxa: Path) -> float:
     return float(subprocess.run([str(driver), str(vxa)], check=True, capture_output=True, text=True).stdout)
 
 
-def run_gaits(genotypes, mass: float, source, build_dir=DEFAULT_BUILD_DIR, folder=None) -> dict:
-    """Evo gaits (n, genes) at ``mass`` through the real Voxelyze, one process each, in turn:
+def run_gaits(genotypes, mass: float, source, build_dir=DEFAULT_BUILD_DIR, folder=None, encoding="evo") -> dict:
+    """Gaits (n, genes) at ``mass`` through the real Voxelyze, one process each, in turn:
     ``distance`` (finalDistY / 4, body lengths) and ``cpu_s``, the CPU seconds they took."""
     source = Path(source).resolve()
     driver = build(source, Path(build_dir))
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
-        vxas = [write_vxa(source, Path(tmp), i, g, mass) for i, g in enumerate(np.atleast_2d(genotypes))]
+        vxas = [write_vxa(source, Path(tmp), i, g, mass, encoding) for i, g in enumerate(np.atleast_2d(genotypes))]
         before = os.times()
         distance = np.array([final_dist_y(driver, vxa) for vxa in vxas]) / vz.BODY_LENGTH_VOXELS
         after = os.times()
