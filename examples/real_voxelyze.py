@@ -5,16 +5,15 @@
 
 For each run of each condition folder: its champion (or, with ``--last-generation``, every
 evaluation of its last recorded generation) is written as a VXA file by evosoro's own
-``write_voxelyze_file`` with the settings of Kriegman's ``Evo.py`` or ``Evo_Devo.py`` (density
-scaled by the mass the gait was evaluated at), simulated by Voxelyze built from that repository, and its ``finalDistY`` / 4 (in full
-precision) set beside the fitness our port recorded (``devoevo_gym.benchmarks.real_voxelyze``).
-Needs g++ and make.
+``write_voxelyze_file`` with the settings of Kriegman's ``Evo.py`` or ``Evo_Devo.py`` (and the
+morphology the gait was evaluated at), simulated by Voxelyze built from that repository
+(``devoevo_gym.benchmarks.real_voxelyze``; g++ and make, a minute or two the first time, kept in
+``--build-dir``), and its ``finalDistY`` / 4 set beside the fitness our port recorded, with their
+difference in full precision.  Diverged evaluations (recorded as 0) are left out and counted.
 """
 
 import argparse
-import shutil
-import tempfile
-from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,62 +21,88 @@ import numpy as np
 from agents import migrations
 from agents.analysis.voxel import voxel_champions
 from agents.records import load_records
-from devoevo_gym.benchmarks.real_voxelyze import DEFAULT_BUILD_DIR, build, final_dist_y, write_vxa
+from devoevo_gym import Morphology
+from devoevo_gym.benchmarks.real_voxelyze import DEFAULT_BUILD_DIR, build, run_gaits
 from devoevo_gym.registry import registered_kwargs
 
 
-def gaits(condition_dir, last_generation: bool):
-    """(seed, generation, recorded fitness, turns, genotype as the env saw it, mass, encoding) of the
-    runs' gaits."""
-    runs = [migrations.read_config(run)[0]["run"] for run in sorted(Path(condition_dir).glob("seed_*"))]
+@dataclass
+class Gait:
+    seed: int
+    generation: int
+    fitness: float            # what our port recorded (body lengths)
+    revolutions: float
+    genotype: np.ndarray      # as the env saw it (float32)
+    morphology: Morphology
+
+
+def condition_gaits(condition_dir: Path, last_generation: bool) -> tuple[list[Gait], str, int]:
+    """The gaits to check of one condition folder, their encoding and the number of diverged ones left out."""
+    run_dirs = sorted(p for p in condition_dir.glob("seed_*") if p.is_dir())
+    if not run_dirs:
+        raise SystemExit(f"{condition_dir}: no run folders (seed_*): pass a condition folder, "
+                         "such as runs/voxelyze/adult")
+    try:
+        runs = [migrations.read_config(run)[0]["run"] for run in run_dirs]
+    except (OSError, ValueError, KeyError) as exc:
+        raise SystemExit(f"{condition_dir}: {exc}") from None
     kwargs = [{**registered_kwargs(run["env_id"]), **run["env_kwargs"]} for run in runs]
-    encodings = {k.get("encoding", "evo") for k in kwargs}
-    if not runs or any(k.get("model", "lattice") != "voxelyze" for k in kwargs) or len(encodings) != 1:
-        raise SystemExit(f"{condition_dir}: not a folder of runs on model='voxelyze' of one encoding")
-    encoding = encodings.pop()
+    models = sorted({k.get("model", "lattice") for k in kwargs})
+    encodings = sorted({k.get("encoding", "evo") for k in kwargs})
+    if models != ["voxelyze"]:
+        raise SystemExit(f"{condition_dir}: runs of model {', '.join(map(repr, models))}, not 'voxelyze'")
+    if len(encodings) != 1:
+        raise SystemExit(f"{condition_dir}: runs of several encodings ({', '.join(encodings)})")
     frame = load_records(condition_dir)
+    if frame.empty:
+        raise SystemExit(f"{condition_dir}: no records yet")
     if last_generation:
-        last = frame[frame.generation == frame.groupby("seed").generation.transform("max")]
-        rows = [row for _, row in last.iterrows()]
+        rows = frame[frame.generation == frame.groupby("seed").generation.transform("max")]
     else:
-        rows = []
+        picked = []
         for champion in voxel_champions(frame).itertuples():
             run = frame[(frame.seed == champion.seed) & (frame.generation == champion.champion_generation)]
-            rows.append(run[run.fitness == champion.fitness].iloc[0])
-    for row in rows:
-        genotype = np.asarray(row.genotype, np.float32).astype(np.float64)      # float32, as the env saw it
-        yield (int(row.seed), int(row.generation), float(row.fitness), float(row.revolutions), genotype,
-               float(row.mass), encoding)
+            picked.append(run[run.fitness == champion.fitness].index[0])
+        rows = frame.loc[picked]
+    diverged = int(rows.diverged.sum())
+    gaits = [Gait(int(r.seed), int(r.generation), float(r.fitness), float(r.revolutions),
+                  np.asarray(r.genotype, np.float32).astype(np.float64),
+                  Morphology(r["size"], r["stiffness"], r["mass"], r["gravity"]))
+             for _, r in rows[~rows.diverged].iterrows()]
+    return gaits, encodings[0], diverged
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("dirs", nargs="+", help="condition folders of runs on model='voxelyze'")
+    parser.add_argument("dirs", nargs="+", type=Path, help="condition folders of runs on model='voxelyze'")
     parser.add_argument("--source", type=Path, required=True, help="a checkout of skriegman/how-devo-can-guide-evo")
-    parser.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR)
+    parser.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR,
+                        help=f"where Voxelyze is built, once per checkout (default {DEFAULT_BUILD_DIR})")
     parser.add_argument("--last-generation", action="store_true",
                         help="every evaluation of each run's last recorded generation, not only its champion")
-    parser.add_argument("--jobs", type=int, default=2, help="Voxelyze processes at once")
+    parser.add_argument("--jobs", type=int, default=2, help="Voxelyze processes at once (default 2)")
     args = parser.parse_args()
+    if args.jobs < 1:
+        parser.error("--jobs must be at least 1")
     source = args.source.resolve()
     try:
-        driver = build(source, args.build_dir)
+        build(source, args.build_dir)
     except FileNotFoundError as exc:
-        raise SystemExit(str(exc)) from None
-    with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(args.jobs) as pool:
-        folder = Path(tmp)
-        for d in args.dirs:
-            todo = list(gaits(d, args.last_generation))
-            vxas = [write_vxa(source, folder, i, *g[4:]) for i, g in enumerate(todo)]
-            theirs = np.array(list(pool.map(lambda vxa: final_dist_y(driver, vxa), vxas))) / 4.0
-            ours = np.array([g[2] for g in todo])
-            for (seed, generation, fitness, turns, *_), real in zip(todo, theirs):
-                print(f"{Path(d).name} seed {seed} generation {generation}: ours {fitness:.5f} body lengths "
-                      f"({turns:.1f} turns), Voxelyze {real:.5f}")
-            worst = np.abs(theirs - ours)
-            print(f"{d}: {len(todo)} gaits; |Voxelyze - ours| at most {worst.max():.2e} body lengths, "
-                  f"relative {np.max(worst / np.maximum(np.abs(ours), 1e-12)):.2e}")
-            shutil.rmtree(folder / "voxelyzeFiles")      # the next folder's gaits reuse the identifiers
+        parser.error(str(exc))
+    for condition_dir in args.dirs:
+        gaits, encoding, diverged = condition_gaits(condition_dir, args.last_generation)
+        theirs = run_gaits(np.array([g.genotype for g in gaits]), [g.morphology for g in gaits], source,
+                           args.build_dir, encoding, args.jobs)["distance"]
+        ours = np.array([g.fitness for g in gaits])
+        difference = theirs - ours
+        for g, real, d in zip(gaits, theirs, difference):
+            print(f"{condition_dir.name} seed {g.seed} generation {g.generation}: ours {g.fitness:.5f} body lengths "
+                  f"({g.revolutions:.1f} turns), Voxelyze {real:.5f}, difference {d:+.1e}")
+        worst = np.abs(difference)
+        print(f"{condition_dir}: {len(gaits)} gaits ({int(np.sum(np.abs([g.revolutions for g in gaits]) >= 2))} "
+              f"rolling){f', {diverged} diverged left out' if diverged else ''}; |Voxelyze - ours| median "
+              f"{np.median(worst):.1e}, largest {worst.max():.1e} body lengths; {int(np.sum(worst <= 1e-6))} "
+              f"within 1e-6")
 
 
 if __name__ == "__main__":

@@ -401,6 +401,19 @@ def test_the_vxa_genes_are_the_ports_gait(encoding):
         rv.vxa_layers(genotype[:-1], encoding)
 
 
+def test_the_real_voxelyze_asks_for_kriegmans_checkout(tmp_path):
+    """A folder that is not a checkout of his repository, or no process to run, is a clear error."""
+    from devoevo_gym.benchmarks import real_voxelyze as rv
+    from devoevo_gym.robots import voxel as vx
+
+    with pytest.raises(FileNotFoundError, match="checkout of skriegman/how-devo-can-guide-evo"):
+        rv.build(tmp_path, tmp_path / "build")
+    with pytest.raises(FileNotFoundError, match="checkout"):
+        rv.write_vxa(tmp_path, tmp_path, 0, np.full(vx.n_genes("evo"), 0.5), 1.0)
+    with pytest.raises(ValueError, match="jobs"):
+        rv.run_gaits(np.full((1, vx.n_genes("evo")), 0.5), 1.0, tmp_path, jobs=0)
+
+
 @pytest.mark.skipif("DEVOEVO_VOXELYZE_SOURCE" not in os.environ,
                     reason="set DEVOEVO_VOXELYZE_SOURCE to a checkout of skriegman/how-devo-can-guide-evo")
 def test_a_rolling_gait_travels_as_far_in_the_real_voxelyze(tmp_path):

@@ -93,12 +93,19 @@ def voxel(batch: int = 30, repeats: int = 3, seed: int = 0, solver=DEFAULT_SOLVE
     return {"s_per_eval": seconds / batch, "voxel_steps_per_s": EPISODE_STEPS * int(np.prod(vx.LATTICE)) * batch / seconds}
 
 
+def voxelyze_genotypes(batch: int = 31, seed: int = 0) -> np.ndarray:
+    """The random evo genotypes that :func:`voxelyze` times."""
+    from devoevo_gym.robots import voxel as vx
+
+    return np.random.default_rng(seed).random((batch, vx.n_genes("evo")))
+
+
 def voxelyze(batch: int = 31, repeats: int = 1, seed: int = 0, mass: float = 1.0) -> dict:
     """CPU seconds per 10.5 s evaluation of the voxel robot's ``model="voxelyze"`` (the port of
     Voxelyze: explicit steps at DtFrac 0.35, 42 149 of them at adult mass), median of repeats."""
     from devoevo_gym.robots import voxel as vx
 
-    genes = vx.decode(np.random.default_rng(seed).random((batch, vx.n_genes("evo"))))
+    genes = vx.decode(voxelyze_genotypes(batch, seed))
     seconds = _median_cpu(lambda: vx.run_voxelyze_gaits([Morphology(mass=mass)] * batch, genes), repeats)
     return {"s_per_eval": seconds / batch}
 
@@ -124,6 +131,15 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="batches 1 and 20, one repeat, no voxel or start-up "
                                                              "(a smoke test, not a measurement)")
     args = parser.parse_args(argv)
+    if args.quick and args.voxelyze_source is not None:
+        parser.error("--voxelyze-source times the voxel robots, which --quick leaves out")
+    if args.voxelyze_source is not None:        # a wrong checkout fails now, not after the starfish rows
+        from devoevo_gym.benchmarks import real_voxelyze
+
+        try:
+            real_voxelyze.build(args.voxelyze_source.resolve())
+        except FileNotFoundError as exc:
+            parser.error(str(exc))
     if args.quick:
         args.repeats, args.no_peers = 1, True
     batches = (1, 20) if args.quick else (1, 20, 64, 256)
@@ -163,11 +179,9 @@ def main(argv=None):
                   f"{v['s_per_eval'] / reference:13.2f}x")
             if args.voxelyze_source is not None:
                 from devoevo_gym.benchmarks import real_voxelyze
-                from devoevo_gym.robots import voxel as vx
 
-                n = 2                       # the port's first gaits, one Voxelyze process each
-                genotypes = np.random.default_rng(0).random((31, vx.n_genes("evo")))[:n]
-                real = real_voxelyze.run_gaits(genotypes, mass, args.voxelyze_source)["cpu_s"] / n
+                n = 2                       # the port's first gaits, one Voxelyze process each, in turn
+                real = real_voxelyze.run_gaits(voxelyze_genotypes(31)[:n], mass, args.voxelyze_source)["cpu_s"] / n
                 print(f"{'  Voxelyze 0.9 itself (g++ -O2), one gait':44s} {real * 1e3:12.2f} {1 / real:13.1f} "
                       f"{'':13s} {real / reference:13.2f}x   the port: {real / v['s_per_eval']:.1f}x less CPU")
 

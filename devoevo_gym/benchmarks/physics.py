@@ -211,6 +211,34 @@ def voxelyze_convergence_table(gaits: int, cache) -> tuple[list[str], bool]:
     return rows, ok
 
 
+#: the real Voxelyze against the port: the share of random gaits that must agree to 1e-6 body
+#: lengths (a rolling gait's contacts can amplify rounding past that) and the correlation of all
+REAL_VOXELYZE_AGREE, REAL_VOXELYZE_SHARE, REAL_VOXELYZE_CORRELATION = 1e-6, 0.9, 0.9999
+
+
+def real_voxelyze_table(gaits: int, source: Path) -> tuple[list[str], bool]:
+    """The Voxelyze port against the real Voxelyze, built from Kriegman's sources: the first
+    ``gaits`` random gaits of :func:`voxelyze_convergence_table`, gait by gait, both encodings."""
+    from devoevo_gym.benchmarks import real_voxelyze
+    from devoevo_gym.robots import voxel as vx
+
+    rows, ok = [], True
+    for encoding in ("evo", "evo-devo"):
+        genotypes = np.random.default_rng(0).random((gaits, vx.n_genes(encoding)))   # random_voxelyze_gaits'
+        for name, morphology in v.VOXEL_CONVERGENCE.items():
+            ours = v.random_voxelyze_gaits(morphology, encoding, gaits)
+            theirs = real_voxelyze.run_gaits(genotypes, morphology, source, encoding=encoding, jobs=2)["distance"]
+            error = np.abs(ours["fitness"] - theirs)
+            share = float(np.mean(error <= REAL_VOXELYZE_AGREE))
+            correlation = float(np.corrcoef(ours["fitness"], theirs)[0, 1])
+            passed = share >= REAL_VOXELYZE_SHARE and correlation >= REAL_VOXELYZE_CORRELATION
+            ok &= passed
+            rows.append(f"| {encoding}, {name} | {np.abs(theirs).max():.2f} | {100 * np.mean(ours['rolled']):.0f} % | "
+                        f"{np.median(error):.1e} | {error.max():.1e} | {100 * share:.0f} % | {1 - correlation:.1e} | "
+                        f"{'pass' if passed else 'FAIL'} |")
+    return rows, ok
+
+
 def energy_figure(solvers, out: Path, seconds: float = 20.0):
     """Total mechanical energy of a passive drop at mass 1/8 over time, one line per solver."""
     import matplotlib
@@ -249,7 +277,19 @@ def main(argv=None) -> int:
     parser.add_argument("--voxelyze-gaits", type=int, default=0,
                         help="also the Voxelyze port's convergence (model='voxelyze': its own step against dt/2 "
                              "and dt/4), with this many random gaits per morphology")
+    parser.add_argument("--voxelyze-source", type=Path, metavar="CHECKOUT",
+                        help="also the port against the real Voxelyze, built from a checkout of "
+                             "skriegman/how-devo-can-guide-evo (needs g++ and make), gait by gait")
+    parser.add_argument("--real-voxelyze-gaits", type=int, default=20,
+                        help="random gaits per encoding and morphology for --voxelyze-source (default 20)")
     args = parser.parse_args(argv)
+    if args.voxelyze_source is not None:        # a wrong checkout fails now, not after the other tables
+        from devoevo_gym.benchmarks import real_voxelyze
+
+        try:
+            real_voxelyze.build(args.voxelyze_source.resolve())
+        except FileNotFoundError as exc:
+            parser.error(str(exc))
     if args.no_cache:
         args.cache = None
     elif args.cache is None:
@@ -301,6 +341,17 @@ def main(argv=None) -> int:
                  + " | Spearman (dt/2 reference's) | |", "|" + "---|" * (len(gait_columns) + 2), *rows, ""]
         lines.extend(block)
         all_ok["voxelyze"] = ok
+        print("\n".join(block), flush=True)
+    if args.voxelyze_source is not None:
+        rows, ok = real_voxelyze_table(args.real_voxelyze_gaits, args.voxelyze_source)
+        block = [f"### `model=\"voxelyze\"` against the real Voxelyze (g++ -O2, Kriegman's sources), "
+                 f"{args.real_voxelyze_gaits} random gaits, distance (body lengths) gait by gait; passes when "
+                 f"{100 * REAL_VOXELYZE_SHARE:.0f} % agree to {REAL_VOXELYZE_AGREE:g} and the correlation is at "
+                 f"least {REAL_VOXELYZE_CORRELATION}", "",
+                 "| encoding, morphology | largest distance | rolling (ours) | median difference | "
+                 f"largest difference | within {REAL_VOXELYZE_AGREE:g} | 1 - correlation | |", "|" + "---|" * 8, *rows, ""]
+        lines.extend(block)
+        all_ok["voxelyze against Voxelyze"] = ok
         print("\n".join(block), flush=True)
     lines.append("Verdict: " + ", ".join(f"`{s}` {'passes' if ok else 'fails'}" for s, ok in all_ok.items())
                  + " (over the supported range).")
