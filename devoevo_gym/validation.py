@@ -141,12 +141,19 @@ def random_gaits(solver, morphology, n: int, seed: int = 0) -> dict:
 VOXEL_CONVERGENCE = {"adult": Morphology(), "mass 0.25": Morphology(mass=0.25), "mass 0.1": Morphology(mass=0.1)}
 
 
+def random_voxel_genotypes(encoding: str, n: int, seed: int = 0) -> np.ndarray:
+    """The ``n`` random normalised voxel genotypes of the voxel robot's convergence checks."""
+    from devoevo_gym.robots import voxel as vx
+
+    return np.random.default_rng(seed).random((n, vx.n_genes(encoding)))
+
+
 def random_voxel_gaits(solver, morphology, encoding: str, n: int, seed: int = 0) -> dict:
     """Distance (body lengths), revolutions and rolling of ``n`` random voxel genotypes."""
     from devoevo_gym.robots.voxel import make_world as voxel_world, run_voxel_gaits
     from devoevo_gym.robots import voxel as vx
 
-    genes = vx.decode(np.random.default_rng(seed).random((n, vx.n_genes(encoding))), encoding)
+    genes = vx.decode(random_voxel_genotypes(encoding, n, seed), encoding)
     return run_voxel_gaits(voxel_world([morphology] * n, genes["size_start"], solver), genes)
 
 
@@ -160,7 +167,7 @@ def random_voxelyze_gaits(morphology, encoding: str, n: int, seed: int = 0, dt_f
     from devoevo_gym.physics import voxelyze
     from devoevo_gym.robots import voxel as vx
 
-    genes = vx.decode(np.random.default_rng(seed).random((n, vx.n_genes(encoding))), encoding)
+    genes = vx.decode(random_voxel_genotypes(encoding, n, seed), encoding)
     order = voxelyze.from_lattice_order
     params = vx.voxelyze_params(morphology)
     final = ({} if encoding == "evo" else

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from agents import migrations
-from agents.analysis.voxel import voxel_champions
+from agents.analysis.voxel import ROLLING_TURNS, voxel_champions
 from agents.records import load_records
 from devoevo_gym import Morphology
 from devoevo_gym.benchmarks.real_voxelyze import DEFAULT_BUILD_DIR, build, run_gaits
@@ -99,7 +99,7 @@ def main():
             print(f"{condition_dir.name} seed {g.seed} generation {g.generation}: ours {g.fitness:.5f} body lengths "
                   f"({g.revolutions:.1f} turns), Voxelyze {real:.5f}, difference {d:+.1e}")
         worst = np.abs(difference)
-        print(f"{condition_dir}: {len(gaits)} gaits ({int(np.sum(np.abs([g.revolutions for g in gaits]) >= 2))} "
+        print(f"{condition_dir}: {len(gaits)} gaits ({int(np.sum(np.abs([g.revolutions for g in gaits]) >= ROLLING_TURNS))} "
               f"rolling){f', {diverged} diverged left out' if diverged else ''}; |Voxelyze - ours| median "
               f"{np.median(worst):.1e}, largest {worst.max():.1e} body lengths; {int(np.sum(worst <= 1e-6))} "
               f"within 1e-6")

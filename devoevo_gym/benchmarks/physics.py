@@ -212,7 +212,7 @@ def voxelyze_convergence_table(gaits: int, cache) -> tuple[list[str], bool]:
 
 
 #: the real Voxelyze against the port: the share of random gaits that must agree to 1e-6 body
-#: lengths (a rolling gait's contacts can amplify rounding past that) and the correlation of all
+#: lengths (one evolved rolling gait in 186 ended 2.6e-3 apart) and the correlation of all
 REAL_VOXELYZE_AGREE, REAL_VOXELYZE_SHARE, REAL_VOXELYZE_CORRELATION = 1e-6, 0.9, 0.9999
 
 
@@ -220,11 +220,10 @@ def real_voxelyze_table(gaits: int, source: Path) -> tuple[list[str], bool]:
     """The Voxelyze port against the real Voxelyze, built from Kriegman's sources: the first
     ``gaits`` random gaits of :func:`voxelyze_convergence_table`, gait by gait, both encodings."""
     from devoevo_gym.benchmarks import real_voxelyze
-    from devoevo_gym.robots import voxel as vx
 
     rows, ok = [], True
     for encoding in ("evo", "evo-devo"):
-        genotypes = np.random.default_rng(0).random((gaits, vx.n_genes(encoding)))   # random_voxelyze_gaits'
+        genotypes = v.random_voxel_genotypes(encoding, gaits)           # random_voxelyze_gaits'
         for name, morphology in v.VOXEL_CONVERGENCE.items():
             ours = v.random_voxelyze_gaits(morphology, encoding, gaits)
             theirs = real_voxelyze.run_gaits(genotypes, morphology, source, encoding=encoding, jobs=2)["distance"]

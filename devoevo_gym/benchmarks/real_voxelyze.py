@@ -28,6 +28,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import voxelyze as vz
 from devoevo_gym.robots import voxel as vx
 
@@ -151,8 +152,6 @@ def write_vxa(source: Path, folder: Path, ident: int, genotype, morphology=None,
     ``Evo.py`` or ``Evo_Devo.py`` (the same settings), with the port's Young's modulus, gravity and
     density for ``morphology`` (:func:`devoevo_gym.robots.voxel.voxelyze_params`; a number is a
     mass); returns its path in ``folder``."""
-    from devoevo_gym.morphology import Morphology
-
     _library_sources(Path(source))
     if str(source) not in sys.path:
         sys.path.insert(0, str(source))
