@@ -501,6 +501,9 @@ def test_voxel_report(tmp_path, monkeypatch):
     text = analysis.voxel_report(["evo", "devo-evo"], tmp_path / "at", at=20).read_text()
     assert "end (gen 20)" in text and "| evo | 6 | 16.50 [" in text and "| devo-evo | 6 | 26.50 [" in text
     assert pd.read_csv(tmp_path / "at" / "runs.csv").last_generation.max() == 20
+    # without --at, a run that stopped early counts at its last generation, and the column says so
+    text = analysis.voxel_report(["evo", "devo-evo"], tmp_path / "short").read_text()
+    assert "end (gen 40, or a shorter run's last)" in text and "devo-evo seed 7 at 12" in text
     with pytest.raises(ValueError, match="no run has reached generation 41"):
         analysis.voxel_report(["evo"], tmp_path / "none", at=41)
 

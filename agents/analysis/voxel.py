@@ -209,6 +209,11 @@ def _p_cell(p, p_holm, pairs=2) -> str:
     return "—" if pairs < 2 or not np.isfinite(p) else f"{p:.3g} ({p_holm:.3g})"
 
 
+def _or_last(tables: VoxelTables, moment: str) -> str:
+    """The end column's caveat when some runs stopped early (they count at their last generation)."""
+    return ", or a shorter run's last" if moment == "end" and len(tables.short) else ""
+
+
 def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
     """The markdown of ``report.md`` from :func:`voxel_tables`."""
     t = tables
@@ -220,7 +225,7 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
              f"{ROLLING_BODY_LENGTHS:g} body lengths, low rolling to {HIGH_ROLLING_BODY_LENGTHS:g}, high rolling "
              f"above (the paper's). Negative fitness counts as 0, as in Kriegman et al.'s plots "
              f"(`population_best.csv` keeps the signed values).", "",
-             "| condition | runs | " + " | ".join(f"{name} (gen {g}): median [95 % CI] | p (Holm)"
+             "| condition | runs | " + " | ".join(f"{name} (gen {g}{_or_last(t, name)}): median [95 % CI] | p (Holm)"
                                                   for name, g in t.moments)
              + " | shuffling / low / high rolling |",
              "|---|---|" + "---|---|" * len(t.moments) + "---|"]
