@@ -8,8 +8,9 @@ evaluation of its last recorded generation) is written as a VXA file by evosoro'
 ``write_voxelyze_file`` with the settings of Kriegman's ``Evo.py`` or ``Evo_Devo.py`` (and the
 morphology the gait was evaluated at), simulated by Voxelyze built from that repository
 (``devoevo_gym.benchmarks.real_voxelyze``; g++ and make, a minute or two the first time, kept in
-``--build-dir``), and its ``finalDistY`` / 4 set beside the fitness our port recorded, with their
-difference in full precision.  Diverged evaluations (recorded as 0) are left out and counted.
+``--build-dir``), and its ``finalDistY`` / 4 set beside the fitness our port recorded in the run
+folder, with their difference in full precision.  Diverged evaluations (recorded as 0) are left out
+and counted.  A condition folder holds a condition's run folders (``seed_0001``, ...).
 """
 
 import argparse
@@ -73,7 +74,7 @@ def condition_gaits(condition_dir: Path, last_generation: bool) -> tuple[list[Ga
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("dirs", nargs="+", type=Path, help="condition folders of runs on model='voxelyze'")
     parser.add_argument("--source", type=Path, required=True, help="a checkout of skriegman/how-devo-can-guide-evo")
     parser.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR,
@@ -89,20 +90,23 @@ def main():
         build(source, args.build_dir)
     except FileNotFoundError as exc:
         parser.error(str(exc))
+    what = "last generation's gait" if args.last_generation else "champion"
     for condition_dir in args.dirs:
         gaits, encoding, diverged = condition_gaits(condition_dir, args.last_generation)
+        left_out = f", {diverged} diverged left out" if diverged else ""
+        if not gaits:
+            print(f"{condition_dir}: no gaits to run{left_out}")
+            continue
         theirs = run_gaits(np.array([g.genotype for g in gaits]), [g.morphology for g in gaits], source,
                            args.build_dir, encoding, args.jobs)["distance"]
-        ours = np.array([g.fitness for g in gaits])
-        difference = theirs - ours
+        difference = theirs - np.array([g.fitness for g in gaits])
         for g, real, d in zip(gaits, theirs, difference):
-            print(f"{condition_dir.name} seed {g.seed} generation {g.generation}: ours {g.fitness:.5f} body lengths "
-                  f"({g.revolutions:.1f} turns), Voxelyze {real:.5f}, difference {d:+.1e}")
-        worst = np.abs(difference)
-        print(f"{condition_dir}: {len(gaits)} gaits ({int(np.sum(np.abs([g.revolutions for g in gaits]) >= ROLLING_TURNS))} "
-              f"rolling){f', {diverged} diverged left out' if diverged else ''}; |Voxelyze - ours| median "
-              f"{np.median(worst):.1e}, largest {worst.max():.1e} body lengths; {int(np.sum(worst <= 1e-6))} "
-              f"within 1e-6")
+            turns = 0.0 if abs(g.revolutions) < 0.05 else g.revolutions
+            print(f"{condition_dir.name} seed {g.seed}, {what} of generation {g.generation}: recorded {g.fitness:.5f} "
+                  f"body lengths ({turns:.1f} turns), Voxelyze {real:.5f}, Voxelyze - recorded {d:+.1e}")
+        rolling = int(np.sum(np.abs([g.revolutions for g in gaits]) >= ROLLING_TURNS))
+        print(f"{condition_dir}: {len(gaits)} gaits ({rolling} rolling){left_out}; |Voxelyze - recorded| at most "
+              f"{np.abs(difference).max():.1e} body lengths, {int(np.sum(np.abs(difference) <= 1e-6))} within 1e-6")
 
 
 if __name__ == "__main__":
