@@ -30,6 +30,7 @@ from devoevo_gym.robots.starfish import make_world, run_gaits
 from devoevo_gym.morphology import Morphology
 from devoevo_gym.physics import DEFAULT_SOLVER, Solver
 from devoevo_gym.robots import starfish as sf
+from devoevo_gym.validation import random_voxel_genotypes
 
 AUTHORS_ENGINE_S = 0.39   # the authors' C++ engine, one episode, measured on this machine class
 
@@ -93,19 +94,12 @@ def voxel(batch: int = 30, repeats: int = 3, seed: int = 0, solver=DEFAULT_SOLVE
     return {"s_per_eval": seconds / batch, "voxel_steps_per_s": EPISODE_STEPS * int(np.prod(vx.LATTICE)) * batch / seconds}
 
 
-def voxelyze_genotypes(batch: int = 31, seed: int = 0) -> np.ndarray:
-    """The random evo genotypes that :func:`voxelyze` times."""
-    from devoevo_gym.robots import voxel as vx
-
-    return np.random.default_rng(seed).random((batch, vx.n_genes("evo")))
-
-
 def voxelyze(batch: int = 31, repeats: int = 1, seed: int = 0, mass: float = 1.0) -> dict:
     """CPU seconds per 10.5 s evaluation of the voxel robot's ``model="voxelyze"`` (the port of
     Voxelyze: explicit steps at DtFrac 0.35, 42 149 of them at adult mass), median of repeats."""
     from devoevo_gym.robots import voxel as vx
 
-    genes = vx.decode(voxelyze_genotypes(batch, seed))
+    genes = vx.decode(random_voxel_genotypes("evo", batch, seed))
     seconds = _median_cpu(lambda: vx.run_voxelyze_gaits([Morphology(mass=mass)] * batch, genes), repeats)
     return {"s_per_eval": seconds / batch}
 
@@ -178,10 +172,9 @@ def main(argv=None):
             print(f"{label:44s} {v['s_per_eval'] * 1e3:12.2f} {1 / v['s_per_eval']:13.1f} {'':13s} "
                   f"{v['s_per_eval'] / reference:13.2f}x")
             if args.voxelyze_source is not None:
-                from devoevo_gym.benchmarks import real_voxelyze
-
                 n = 2                       # the port's first gaits, one Voxelyze process each, in turn
-                real = real_voxelyze.run_gaits(voxelyze_genotypes(31)[:n], mass, args.voxelyze_source)["cpu_s"] / n
+                genotypes = random_voxel_genotypes("evo", 31)[:n]
+                real = real_voxelyze.run_gaits(genotypes, mass, args.voxelyze_source)["cpu_s"] / n
                 print(f"{'  Voxelyze 0.9 itself (g++ -O2), one gait':44s} {real * 1e3:12.2f} {1 / real:13.1f} "
                       f"{'':13s} {real / reference:13.2f}x   the port: {real / v['s_per_eval']:.1f}x less CPU")
 
