@@ -90,8 +90,17 @@ def cmd_evolve(args) -> int:
                 raise ValueError(f"--seeds {args.seeds}: seeds {outside} are not among {args.config}'s "
                                  f"({spec['seeds']}); --seeds picks a part of them, it does not extend the study")
             spec = {**spec, "seeds": args.seeds}
+        if args.conditions is not None:     # a part of its conditions, e.g. the ones to finish first
+            names = [n.strip() for n in args.conditions.split(",") if n.strip()]
+            unknown = [n for n in names if n not in spec["conditions"]]
+            if unknown or not names:
+                raise ValueError(f"--conditions {args.conditions}: {', '.join(unknown) or 'no name'} is not among "
+                                 f"{args.config}'s conditions ({', '.join(spec['conditions'])})")
+            spec = {**spec, "conditions": {n: c for n, c in spec["conditions"].items() if n in names}}
         tasks, dirs, out = experiment.experiment_tasks(spec, args.out)
     else:
+        if args.conditions is not None:
+            raise ValueError("--conditions picks a part of an experiment file's conditions: it needs --config")
         missing = [flag for flag, v in (("--schedule", args.schedule), ("--generations", args.generations),
                                         ("--seeds", args.seeds), ("--out", args.out)) if v is None]
         if missing:
@@ -200,6 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
     evolve.add_argument("--generations", type=_positive_int)
     evolve.add_argument("--seeds", help="e.g. 1-100 or 1,4,9 (paired across conditions; with --config, a part "
                                         "of the file's seeds)")
+    evolve.add_argument("--conditions", help="with --config, a part of the file's conditions, e.g. adult,mass0.25 "
+                                             "(comma-separated names)")
     evolve.add_argument("--population", help="what the optimiser makes of it: mu-lambda PARENTS+CHILDREN "
                                              "(default 5+15), afpo N survivors (default 30), cma N (default 20)")
     evolve.add_argument("--optimizer",

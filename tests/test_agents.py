@@ -537,6 +537,15 @@ def test_cli_evolve_status_and_plot(tmp_path, capsys):
     assert [p.name for p in (tmp_path / "part" / "adult").glob("seed_*")] == ["seed_0002"]
     assert cli_main(["evolve", "--config", str(other), "--seeds", "2-3", "--quiet"]) == 2
     assert "seeds [3] are not among" in capsys.readouterr().err
+    # --conditions: a part of the file's conditions, in the folders the whole file writes
+    assert cli_main(["evolve", "--config", str(other), "--conditions", "muscle0.5", "--seeds", "1", "--quiet"]) == 0
+    assert sorted(p.name for p in (tmp_path / "part" / "muscle0.5").glob("seed_*")) == ["seed_0001", "seed_0002"]
+    assert [p.name for p in (tmp_path / "part" / "adult").glob("seed_*")] == ["seed_0002"]
+    assert cli_main(["evolve", "--config", str(other), "--conditions", "adult,muscle", "--quiet"]) == 2
+    assert "muscle is not among" in capsys.readouterr().err and not (tmp_path / "part" / "muscle").exists()
+    assert cli_main(["evolve", "--schedule", "adult", "--generations", "1", "--seeds", "1", "--out",
+                     str(tmp_path / "o"), "--conditions", "adult", "--quiet"]) == 2
+    assert "it needs --config" in capsys.readouterr().err
     # the file's settings are the file's: given again on the command line they are refused, not ignored
     from agents.cli import FILE_SETTINGS
 
