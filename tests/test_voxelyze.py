@@ -437,3 +437,27 @@ def test_a_rolling_gait_travels_as_far_in_the_real_voxelyze(tmp_path):
     ours = vx.run_voxelyze_gaits([Morphology()], vx.decode(genotype, "evo-devo"))
     real = rv.run_gaits(genotype, 1.0, source, build_dir=tmp_path, encoding="evo-devo")["distance"]
     assert real[0] == pytest.approx(ours.distance[0], abs=1e-9)
+
+
+def test_recorded_gaits_give_their_recorded_fitness_on_this_machine():
+    """Three gaits whose fitness a run recorded on another machine (an AVX-512 Zen 4, where LLVM's
+    loops run on 8-double registers) travel what it recorded, to the last bit, on this one: a
+    shuffler, and rollers of 52 and 63 turns at mass 0.25 and 0.1, which amplify any rounding
+    difference (a study spread over machines resumes to the records of one run), and turn as
+    recorded (libm's atan2, not numpy's, which differs between CPUs).  A change of the model
+    that moves the last bits fails here: bump its dynamics version and record them again."""
+    import json
+
+    import gymnasium as gym
+
+    from devoevo_gym import Morphology
+    from devoevo_gym.robots.voxel import DYNAMICS
+
+    recorded = json.loads((Path(__file__).parent / "data" / "voxelyze_recorded_gaits.json").read_text())
+    assert recorded["dynamics"] == DYNAMICS["voxelyze"], "the model changed: record these gaits again"
+    for gait in recorded["gaits"]:
+        env = gym.make(recorded["env"], morphology=Morphology(mass=gait["mass"]))
+        env.reset(seed=0)
+        _, fitness, _, _, info = env.step(np.array(gait["genotype"], dtype=np.float32))
+        assert fitness == gait["fitness"], (gait["run"], fitness - gait["fitness"])
+        assert info["revolutions"] == gait["revolutions"], gait["run"]

@@ -73,6 +73,7 @@ col_force          (3, N, B)     the step's collision force on each voxel
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -758,6 +759,13 @@ def collision_pairs(vox_bond, bond_a, bond_b, hops=3):
     return np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
 
 
+def lane_atan2(y, x) -> np.ndarray:
+    """(B,) atan2 of each lane, by libm as the kernels call it.  numpy's own dispatches on the CPU
+    (on AVX-512 it takes SVML's, which differs from libm's in the last bits), and a lane's
+    recorded turns must not depend on the machine that ran it."""
+    return np.array([math.atan2(a, b) for a, b in zip(np.ravel(y).tolist(), np.ravel(x).tolist())])
+
+
 def voxel_mean(values) -> np.ndarray:
     """Mean over the voxel axis of (..., N, B) values, summed voxel by voxel: numpy's own mean
     sums a strided axis in an order that depends on B, and a lane's result must not."""
@@ -889,7 +897,7 @@ class VoxelyzeWorld:
     def heading_angle(self, a: int, b: int, plane=(1, 2)) -> np.ndarray:
         """(B,) angle of voxel b - voxel a in the plane of two world axes (for counting turns)."""
         d = self.pos[:, b] - self.pos[:, a]
-        return np.arctan2(d[plane[1]], d[plane[0]])
+        return lane_atan2(d[plane[1]], d[plane[0]])
 
 
 # ---------------------------------------------------------------------------
@@ -965,7 +973,7 @@ def run_evo_gaits(sizes, phases, final_sizes=None, final_phases=None, params=Non
 
     def angle():
         d = voxel_mean(w.pos[:, front]) - voxel_mean(w.pos[:, back])
-        return np.arctan2(d[2], d[1])
+        return lane_atan2(d[2], d[1])
 
     w.run_until(SETTLE_TIME)
     y0 = w.centre()[1].copy()
@@ -980,7 +988,7 @@ def run_evo_gaits(sizes, phases, final_sizes=None, final_phases=None, params=Non
         t = min(EPISODE_TIME, t + turn_every)
         w.run_until(t)
         a = angle()
-        turns += np.angle(np.exp(1j * (a - a_prev)))
+        turns += [math.remainder(x, math.tau) for x in (a - a_prev).tolist()]     # wrapped to [-pi, pi], exactly
         a_prev = a
         chunk += 1
         if on_frame is not None and chunk % chunks_per_frame == 0:
