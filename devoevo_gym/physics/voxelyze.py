@@ -761,7 +761,7 @@ def collision_pairs(vox_bond, bond_a, bond_b, hops=3):
 
 def lane_atan2(y, x) -> np.ndarray:
     """(B,) atan2 of each lane, by libm as the kernels call it.  numpy's own dispatches on the CPU
-    (on AVX-512 it takes SVML's, which differs from libm's in the last bits), and a lane's
+    (it has its own AVX-512 code, X86_V4, which differs from libm's in the last bits), and a lane's
     recorded turns must not depend on the machine that ran it."""
     return np.array([math.atan2(a, b) for a, b in zip(np.ravel(y).tolist(), np.ravel(x).tolist())])
 
