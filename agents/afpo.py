@@ -29,9 +29,12 @@ by one.  The details follow Kriegman's code (``skriegman/how-devo-can-guide-evo`
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from agents.base import Optimizer, parse_size
+from devoevo_gym.physics import libm
 
 
 def pareto_levels(fitness: np.ndarray, age: np.ndarray, ids=None) -> np.ndarray:
@@ -73,7 +76,7 @@ def pareto_select(fitness, age, ids, n: int, rng: np.random.Generator | None = N
             continue
         # selection.py: this_level[0], then this_level[i] for log(i)/log(L) <= r < log(i+1)/log(L)
         chosen = [0]
-        edges = np.log(np.arange(1, len(members) + 1)) / np.log(len(members))
+        edges = libm.log(np.arange(1, len(members) + 1)) / math.log(len(members))
         while len(chosen) < room:
             i = int(np.searchsorted(edges, rng.random(), side="right"))
             if i not in chosen:

@@ -304,3 +304,21 @@ def test_one_morphology_takes_the_shared_coefficient_path_bit_for_bit(rng):
     assert not shared.system.uniform
     shared.copy_lanes(mixed, [1], [0])
     assert shared.system.uniform
+
+
+def test_libm_functions_are_the_c_librarys_value_by_value():
+    """devoevo_gym.physics.libm: numpy's shapes (broadcasting atan2), the C library's values,
+    which do not depend on the CPU's vector extensions as numpy's own do."""
+    from devoevo_gym.physics import libm
+
+    x = np.random.default_rng(3).uniform(-10.0, 10.0, (3, 5))
+    for ours, theirs in ((libm.sin, math.sin), (libm.cos, math.cos), (libm.exp, math.exp)):
+        out = ours(x)
+        assert out.shape == x.shape and out.dtype == np.float64
+        assert [theirs(v) for v in x.ravel().tolist()] == out.ravel().tolist()
+    assert libm.log(np.arange(1, 5)).tolist() == [math.log(k) for k in range(1, 5)]
+    y = x[:, :1]
+    out = libm.atan2(y, x[0])
+    assert out.shape == (3, 5)
+    assert out[2, 4] == math.atan2(y[2, 0], x[0, 4])
+    assert libm.cos(0.0).shape == ()

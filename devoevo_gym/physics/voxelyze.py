@@ -79,6 +79,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit
 
+from devoevo_gym.physics import libm
 from devoevo_gym.physics.kernel import _JIT
 from devoevo_gym.physics.world import REGISTER_BYTES
 
@@ -89,13 +90,13 @@ SA_BOND_BEND_RAD = 0.05
 SA_BOND_EXT_PERC = 1.30
 HYSTERESIS = 1.1
 SMALL_ANGLE_RAD = 1.732e-2
-SMALL_ANGLE_W = float(np.cos(SMALL_ANGLE_RAD * 0.5))
-SMALLISH_ANGLE_W = float(np.cos(HYSTERESIS * SMALL_ANGLE_RAD * 0.5))
+SMALL_ANGLE_W = math.cos(SMALL_ANGLE_RAD * 0.5)
+SMALLISH_ANGLE_W = math.cos(HYSTERESIS * SMALL_ANGLE_RAD * 0.5)
 DISCARD_ANGLE_RAD = 1e-7
 W_THRESH_ACOS2SQRT = 0.9988
 SLTHRESH_ACOS2SQRT = 1.0 - W_THRESH_ACOS2SQRT * W_THRESH_ACOS2SQRT
 PI = 3.14159265358979
-COS_PI_DISCARD = float(np.cos(PI - DISCARD_ANGLE_RAD))
+COS_PI_DISCARD = math.cos(PI - DISCARD_ANGLE_RAD)
 
 _LANE_FIELDS = ("mass", "inv_mass", "inv_inertia", "side", "young", "a1", "a2", "b1", "b2", "b3",
                 "c_a1m", "c_a2i", "c_b1m", "c_b2fm", "c_b3i", "c_mes", "c_ies", "k_floor", "gravity",
@@ -759,13 +760,6 @@ def collision_pairs(vox_bond, bond_a, bond_b, hops=3):
     return np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
 
 
-def lane_atan2(y, x) -> np.ndarray:
-    """(B,) atan2 of each lane, by libm as the kernels call it.  numpy's own dispatches on the CPU
-    (it has its own AVX-512 code, X86_V4, which differs from libm's in the last bits), and a lane's
-    recorded turns must not depend on the machine that ran it."""
-    return np.array([math.atan2(a, b) for a, b in zip(np.ravel(y).tolist(), np.ravel(x).tolist())])
-
-
 def voxel_mean(values) -> np.ndarray:
     """Mean over the voxel axis of (..., N, B) values, summed voxel by voxel: numpy's own mean
     sums a strided axis in an order that depends on B, and a lane's result must not."""
@@ -897,7 +891,7 @@ class VoxelyzeWorld:
     def heading_angle(self, a: int, b: int, plane=(1, 2)) -> np.ndarray:
         """(B,) angle of voxel b - voxel a in the plane of two world axes (for counting turns)."""
         d = self.pos[:, b] - self.pos[:, a]
-        return lane_atan2(d[plane[1]], d[plane[0]])
+        return libm.atan2(d[plane[1]], d[plane[0]])
 
 
 # ---------------------------------------------------------------------------
@@ -973,7 +967,7 @@ def run_evo_gaits(sizes, phases, final_sizes=None, final_phases=None, params=Non
 
     def angle():
         d = voxel_mean(w.pos[:, front]) - voxel_mean(w.pos[:, back])
-        return lane_atan2(d[2], d[1])
+        return libm.atan2(d[2], d[1])
 
     w.run_until(SETTLE_TIME)
     y0 = w.centre()[1].copy()

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from devoevo_gym.physics import libm
 from devoevo_gym.physics.kernel import Gait, State, System, simulate
 from devoevo_gym.physics.solver import Solver, soft_constraint
 
@@ -203,7 +204,7 @@ class World:
             inv_mass=inv_mass.astype(real), mass=mass.astype(real), radius=stack(lambda b: b.radius),
             mu=stack(lambda b: b.friction, real),
             # exact decay of v' = -(c / m) v over one substep
-            drag=np.ascontiguousarray(np.exp(-h * stack(lambda b: b.drag) / mass), dtype=real),
+            drag=np.ascontiguousarray(libm.exp(-h * stack(lambda b: b.drag) / mass), dtype=real),
             gravity=pad(gravity, real),
             spring_a=spring_a, spring_b=spring_b, rigid=np.ascontiguousarray(first.rigid),
             gamma=gamma, soft_mass=soft_mass, bias_coef=bias_coef, link_mass=link_mass, uniform=False,
@@ -287,8 +288,8 @@ class World:
         """Set the channels' sinusoids; arrays of shape (n_channels, n_bodies)."""
         n = self.n_bodies
         self.ch_amp[:, :n] = amplitude
-        self.ch_cos[:, :n] = np.cos(phase)
-        self.ch_sin[:, :n] = np.sin(phase)
+        self.ch_cos[:, :n] = libm.cos(phase)
+        self.ch_sin[:, :n] = libm.sin(phase)
         if offset is not None:
             self.ch_offset[:, :n] = offset
         self._repad()

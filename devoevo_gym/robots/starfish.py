@@ -33,7 +33,7 @@ from gymnasium import spaces
 from devoevo_gym import rendering
 from devoevo_gym.checks import is_number
 from devoevo_gym.morphology import Morphology
-from devoevo_gym.physics import Body, World
+from devoevo_gym.physics import Body, World, libm
 from devoevo_gym.robots.base import GaitResult, Robot, new_key, warn_outside_validated_range
 
 # --- the paper's numbers (Supplementary, "Simulation Details") --------------
@@ -121,7 +121,7 @@ def rest_positions(size: float = 1.0) -> np.ndarray:
     h = SECTION_HEIGHT * size
     pos = np.zeros((N_NODES, 2))
     angles = np.deg2rad(-30.0 + 60.0 * np.arange(6))
-    pos[:6] = SIDE * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    pos[:6] = SIDE * np.stack([libm.cos(angles), libm.sin(angles)], axis=1)
     node = 6
     for j in range(N_TENTACLES):
         normal = np.array([math.cos(math.radians(60 * j)), math.sin(math.radians(60 * j))])
