@@ -119,7 +119,10 @@ def cmd_evolve(args) -> int:
 
 
 def cmd_status(args) -> int:
-    print("\n".join(experiment.status(args.dirs)))
+    if not args.dirs and not args.config:
+        raise ValueError("status needs run folders or --config FILE")
+    spec = experiment.load_experiment(args.config) if args.config else None
+    print("\n".join(experiment.status(args.dirs, spec)))
     return 0
 
 
@@ -244,7 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     evolve.set_defaults(func=cmd_evolve)
 
     status = sub.add_parser("status", help="what is done and what is left")
-    status.add_argument("dirs", nargs="+")
+    status.add_argument("dirs", nargs="*", help="condition or experiment folders")
+    status.add_argument("--config", help="an experiment file: every run it asks for, started or not")
     status.set_defaults(func=cmd_status)
 
     plot = sub.add_parser("plot", help="mean best fitness over generations, one curve per condition")

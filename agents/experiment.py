@@ -19,6 +19,7 @@ import tomllib
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
 
 from agents import migrations, records
 from agents.executors import COHORT_LANES, run_many
@@ -279,27 +280,75 @@ def report_conditions(paths) -> list[Path]:
     return dirs
 
 
-def status(paths) -> list[str]:
-    """One line per condition: runs done, generations checkpointed, best fitness, runs left."""
+def status(paths=(), spec=None) -> list[str]:
+    """One line per condition: runs done, generations checkpointed, best fitness, runs left and
+    the evaluation time they need at the pace the condition's runs last ran.  ``paths``:
+    condition or experiment folders (the runs they hold); ``spec``: an experiment file's
+    settings (every run it asks for, started or not)."""
+    conditions = []                      # (condition folder, [(run folder, its generations)])
     lines = []
+    if spec is not None:
+        tasks, dirs, _ = experiment_tasks(spec)
+        for d in dirs:
+            conditions.append((d, [(run_dir, config.generations) for config, run_dir in tasks
+                                   if run_dir.parent == d]))
     for path in map(Path, paths):
-        conditions = condition_dirs(path)
-        if not conditions:
+        found = condition_dirs(path)
+        if not found:
             lines.append(f"{path}: no runs")
-        for cond in conditions:
-            runs = _run_folders(cond)
-            states = [run_state(r) for r in runs]
-            finished = sum(s["done"] for s in states)
-            gens = sum(s["checkpointed"] for s in states)
-            total = sum(s["generations"] or 0 for s in states)
-            stopped = sum(bool(s["stopped"]) for s in states)
-            best = [s["best_fitness"] for s in states if s["best_fitness"] is not None]
-            left = [r.name for r, s in zip(runs, states) if not s["done"]]
-            lines.append(f"{cond}: {finished}/{len(runs)} runs done, {gens}/{total} generations checkpointed"
-                         + (f" ({stopped} stopped early by their optimiser)" if stopped else "")
-                         + (f", best fitness {max(best):.2f}" if best else "")
-                         + (f"; left: {', '.join(left[:10])}{' ...' if len(left) > 10 else ''}" if left else ""))
+        conditions += [(cond, [(run, None) for run in _run_folders(cond)]) for cond in found]
+    for cond, runs in conditions:
+        states = [run_state(r) if r.exists() else {"done": False, "checkpointed": 0, "generations": g,
+                                                    "stopped": None, "best_fitness": None}
+                  for r, g in runs]
+        finished = sum(s["done"] for s in states)
+        gens = sum(s["checkpointed"] for s in states)
+        total = sum(s["generations"] or 0 for s in states)
+        stopped = sum(bool(s["stopped"]) for s in states)
+        best = [s["best_fitness"] for s in states if s["best_fitness"] is not None]
+        left = [r.name for (r, _), s in zip(runs, states) if not s["done"]]
+        paces = [p for p in (evaluation_pace(r) for r, _ in runs if r.exists()) if p is not None]
+        line = (f"{cond}: {finished}/{len(runs)} runs done, {gens}/{total} generations checkpointed"
+                + (f" ({stopped} stopped early by their optimiser)" if stopped else "")
+                + (f", best fitness {max(best):.2f}" if best else "")
+                + (f"; left: {', '.join(left[:10])}{' ...' if len(left) > 10 else ''}" if left else ""))
+        if left:
+            if paces:
+                pace = float(np.median(paces))
+                remaining = sum((s["generations"] or 0) - s["checkpointed"] for s in states if not s["done"])
+                line += (f" (about {remaining * pace / 3600:.1f} worker-hours of evaluation at {pace:.3g} s a "
+                         f"generation a run, the median pace of its runs' last checkpoint intervals)")
+            else:
+                line += " (pace not measured yet)"
+        lines.append(line)
     return lines
+
+
+def evaluation_pace(run_dir) -> float | None:
+    """Seconds of evaluation a generation, the median over the run's last three checkpoint
+    intervals (its ``_log.jsonl``), or None.  Each process counts its time from its own start,
+    so an interval that a new process began (told by its clock) counts from its start, and
+    intervals within one process are preferred: a process's first one also loads the kernels."""
+    path = Path(run_dir) / records.LOG
+    if not path.exists():
+        return None
+    within, first = [], []
+    previous = {"generation": 0, "wall_s": 0.0, "evaluation_s": 0.0, "time": None}
+    for line in path.read_text().splitlines():
+        try:
+            entry = json.loads(line)
+            entry = {k: float(entry[k]) for k in ("generation", "wall_s", "evaluation_s", "time")}
+        except (ValueError, KeyError, TypeError):
+            continue                      # the log only informs: a line cut by a kill is skipped
+        generations = entry["generation"] - previous["generation"]
+        if generations > 0:
+            same = (previous["time"] is not None and abs((entry["wall_s"] - previous["wall_s"])
+                                                         - (entry["time"] - previous["time"])) < 1.0)
+            seconds = entry["evaluation_s"] - (previous["evaluation_s"] if same else 0.0)
+            (within if same else first).append(seconds / generations)
+        previous = entry
+    paces = (within or first)[-3:]
+    return float(np.median(paces)) if paces else None
 
 
 def _run_configs(dirs) -> list[dict]:

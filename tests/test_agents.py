@@ -546,6 +546,12 @@ def test_cli_evolve_status_and_plot(tmp_path, capsys):
     assert cli_main(["evolve", "--schedule", "adult", "--generations", "1", "--seeds", "1", "--out",
                      str(tmp_path / "o"), "--conditions", "adult", "--quiet"]) == 2
     assert "it needs --config" in capsys.readouterr().err
+    # status --config: every run the file asks for, started or not, and the time the rest needs
+    assert cli_main(["status", "--config", str(other)]) == 0
+    out = capsys.readouterr().out
+    assert "adult: 1/2 runs done, 3/6 generations checkpointed" in out and "left: seed_0001 (about " in out
+    assert "muscle0.5: 2/2 runs done, 6/6 generations checkpointed" in out
+    assert cli_main(["status"]) == 2 and "status needs run folders or --config" in capsys.readouterr().err
     # the file's settings are the file's: given again on the command line they are refused, not ignored
     from agents.cli import FILE_SETTINGS
 
@@ -886,3 +892,21 @@ def test_a_condition_refuses_options_its_robot_does_not_take(tmp_path):
     (config, _), = condition_tasks(tmp_path, "adult", 1, [1], env_id="DevoEvo/VoxelGait-v0", model="voxelyze",
                                    encoding="evo-devo", optimizer="afpo")
     assert config.env_kwargs == {"encoding": "evo-devo", "model": "voxelyze"}
+
+
+def test_evaluation_pace_reads_each_process_from_its_start(tmp_path):
+    """A run's pace: seconds of evaluation a generation over its last checkpoint intervals, each
+    process's clock from its own start (told apart by the wall clock), within-process intervals
+    first; a line cut by a kill is skipped."""
+    from agents.experiment import evaluation_pace
+
+    assert evaluation_pace(tmp_path) is None
+    lines = [{"generation": 10, "wall_s": 100.0, "evaluation_s": 50.0, "time": 1000.0},
+             {"generation": 20, "wall_s": 200.0, "evaluation_s": 100.0, "time": 1100.0},     # 5 s a generation
+             {"generation": 25, "wall_s": 30.0, "evaluation_s": 20.0, "time": 5000.0},      # a new process
+             {"generation": 30, "wall_s": 60.0, "evaluation_s": 44.0, "time": 5030.0}]      # 4.8
+    text = "\n".join(json.dumps(x) for x in lines) + '\n{"generation": 40, "wall'
+    (tmp_path / "_log.jsonl").write_text(text)
+    assert evaluation_pace(tmp_path) == pytest.approx(4.9)
+    (tmp_path / "_log.jsonl").write_text(json.dumps(lines[0]) + "\n")      # one interval, a process's first
+    assert evaluation_pace(tmp_path) == pytest.approx(5.0)
