@@ -90,14 +90,20 @@ def cmd_evolve(args) -> int:
                 raise ValueError(f"--seeds {args.seeds}: seeds {outside} are not among {args.config}'s "
                                  f"({spec['seeds']}); --seeds picks a part of them, it does not extend the study")
             spec = {**spec, "seeds": args.seeds}
+        _, every_dir, _ = experiment.experiment_tasks(spec, args.out)
         if args.conditions is not None:     # a part of its conditions, e.g. the ones to finish first
             names = [n.strip() for n in args.conditions.split(",") if n.strip()]
             unknown = [n for n in names if n not in spec["conditions"]]
-            if unknown or not names:
-                raise ValueError(f"--conditions {args.conditions}: {', '.join(unknown) or 'no name'} is not among "
+            if not names:
+                raise ValueError(f"--conditions {args.conditions!r} names no condition (give some of "
+                                 f"{', '.join(spec['conditions'])})")
+            if unknown:
+                raise ValueError(f"--conditions {args.conditions}: {', '.join(unknown)} is not among "
                                  f"{args.config}'s conditions ({', '.join(spec['conditions'])})")
             spec = {**spec, "conditions": {n: c for n, c in spec["conditions"].items() if n in names}}
         tasks, dirs, out = experiment.experiment_tasks(spec, args.out)
+        # the figure shows the whole study: every condition of the file that has runs
+        dirs = [d for d in every_dir if d in dirs or d.exists()]
     else:
         if args.conditions is not None:
             raise ValueError("--conditions picks a part of an experiment file's conditions: it needs --config")
@@ -119,10 +125,12 @@ def cmd_evolve(args) -> int:
 
 
 def cmd_status(args) -> int:
-    if not args.dirs and not args.config:
-        raise ValueError("status needs run folders or --config FILE")
+    if bool(args.dirs) == bool(args.config):
+        raise ValueError("status needs run folders or --config FILE (one of them)")
+    if args.out is not None and not args.config:
+        raise ValueError("--out is where an experiment file's runs were written: it needs --config")
     spec = experiment.load_experiment(args.config) if args.config else None
-    print("\n".join(experiment.status(args.dirs, spec)))
+    print("\n".join(experiment.status(args.dirs, spec, args.out)))
     return 0
 
 
@@ -249,6 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
     status = sub.add_parser("status", help="what is done and what is left")
     status.add_argument("dirs", nargs="*", help="condition or experiment folders")
     status.add_argument("--config", help="an experiment file: every run it asks for, started or not")
+    status.add_argument("--out", help="with --config: where its runs were written, if not the file's out")
     status.set_defaults(func=cmd_status)
 
     plot = sub.add_parser("plot", help="mean best fitness over generations, one curve per condition")

@@ -280,15 +280,19 @@ def report_conditions(paths) -> list[Path]:
     return dirs
 
 
-def status(paths=(), spec=None) -> list[str]:
+def status(paths=(), spec=None, out=None) -> list[str]:
     """One line per condition: runs done, generations checkpointed, best fitness, runs left and
     the evaluation time they need at the pace the condition's runs last ran.  ``paths``:
     condition or experiment folders (the runs they hold); ``spec``: an experiment file's
-    settings (every run it asks for, started or not)."""
+    settings (every run it asks for, started or not), written to ``out`` (default: its own).
+
+    The time left is an estimate: a run's remaining generations cost what its condition's last
+    ones did (not so where the evaluation's cost changes with development, as a voxelyze
+    robot's does with its mass, nor where cohorts of another size share a batch)."""
     conditions = []                      # (condition folder, [(run folder, its generations)])
     lines = []
     if spec is not None:
-        tasks, dirs, _ = experiment_tasks(spec)
+        tasks, dirs, _ = experiment_tasks(spec, out)
         for d in dirs:
             conditions.append((d, [(run_dir, config.generations) for config, run_dir in tasks
                                    if run_dir.parent == d]))
@@ -303,7 +307,7 @@ def status(paths=(), spec=None) -> list[str]:
                   for r, g in runs]
         finished = sum(s["done"] for s in states)
         gens = sum(s["checkpointed"] for s in states)
-        total = sum(s["generations"] or 0 for s in states)
+        total = sum(s["generations"] or g or 0 for s, (_, g) in zip(states, runs))
         stopped = sum(bool(s["stopped"]) for s in states)
         best = [s["best_fitness"] for s in states if s["best_fitness"] is not None]
         left = [r.name for (r, _), s in zip(runs, states) if not s["done"]]
@@ -315,9 +319,13 @@ def status(paths=(), spec=None) -> list[str]:
         if left:
             if paces:
                 pace = float(np.median(paces))
-                remaining = sum((s["generations"] or 0) - s["checkpointed"] for s in states if not s["done"])
-                line += (f" (about {remaining * pace / 3600:.1f} worker-hours of evaluation at {pace:.3g} s a "
-                         f"generation a run, the median pace of its runs' last checkpoint intervals)")
+                # a folder begun without its config yet counts the generations the file asks for
+                remaining = sum((s["generations"] or g or 0) - s["checkpointed"]
+                                for s, (_, g) in zip(states, runs) if not s["done"])
+                hours = remaining * pace / 3600
+                amount = f"{hours:.1f} worker-hours" if hours >= 1 else f"{hours * 60:.0f} worker-minutes"
+                line += (f" (about {amount} of evaluation at {pace:.3g} s a generation a run, the median "
+                         f"pace of its runs' last checkpoint intervals)")
             else:
                 line += " (pace not measured yet)"
         lines.append(line)
@@ -329,12 +337,13 @@ def evaluation_pace(run_dir) -> float | None:
     intervals (its ``_log.jsonl``), or None.  Each process counts its time from its own start,
     so an interval that a new process began (told by its clock) counts from its start, and
     intervals within one process are preferred: a process's first one also loads the kernels."""
-    path = Path(run_dir) / records.LOG
-    if not path.exists():
-        return None
+    try:
+        text = (Path(run_dir) / records.LOG).read_text()
+    except (OSError, UnicodeDecodeError):
+        return None                       # no log, or not one: the pace is not known
     within, first = [], []
     previous = {"generation": 0, "wall_s": 0.0, "evaluation_s": 0.0, "time": None}
-    for line in path.read_text().splitlines():
+    for line in text.splitlines():
         try:
             entry = json.loads(line)
             entry = {k: float(entry[k]) for k in ("generation", "wall_s", "evaluation_s", "time")}
@@ -342,8 +351,9 @@ def evaluation_pace(run_dir) -> float | None:
             continue                      # the log only informs: a line cut by a kill is skipped
         generations = entry["generation"] - previous["generation"]
         if generations > 0:
-            same = (previous["time"] is not None and abs((entry["wall_s"] - previous["wall_s"])
-                                                         - (entry["time"] - previous["time"])) < 1.0)
+            wall, clock = entry["wall_s"] - previous["wall_s"], (entry["time"] - previous["time"]
+                                                                  if previous["time"] is not None else None)
+            same = clock is not None and wall >= 0 and abs(wall - clock) < max(1.0, 0.01 * clock)
             seconds = entry["evaluation_s"] - (previous["evaluation_s"] if same else 0.0)
             (within if same else first).append(seconds / generations)
         previous = entry

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from agents import migrations, records
+from agents import experiment, migrations, records
 from agents.base import mirror
 from agents.cli import main as cli_main
 from agents.executors import cohorts, run_many
@@ -519,7 +519,7 @@ def test_bad_cli_arguments(tmp_path, args, message):
     assert not (tmp_path / "o").exists()
 
 
-def test_cli_evolve_status_and_plot(tmp_path, capsys):
+def test_cli_evolve_status_and_plot(tmp_path, capsys, monkeypatch):
     exp = tmp_path / "exp.toml"
     exp.write_text(f'out = "{tmp_path / "demo"}"\ngenerations = 3\nseeds = "1-2"\npopulation = "1+2"\n'
                    'episode_time = 12\n'
@@ -546,12 +546,30 @@ def test_cli_evolve_status_and_plot(tmp_path, capsys):
     assert cli_main(["evolve", "--schedule", "adult", "--generations", "1", "--seeds", "1", "--out",
                      str(tmp_path / "o"), "--conditions", "adult", "--quiet"]) == 2
     assert "it needs --config" in capsys.readouterr().err
-    # status --config: every run the file asks for, started or not, and the time the rest needs
-    assert cli_main(["status", "--config", str(other)]) == 0
-    out = capsys.readouterr().out
-    assert "adult: 1/2 runs done, 3/6 generations checkpointed" in out and "left: seed_0001 (about " in out
-    assert "muscle0.5: 2/2 runs done, 6/6 generations checkpointed" in out
-    assert cli_main(["status"]) == 2 and "status needs run folders or --config" in capsys.readouterr().err
+    assert cli_main(["evolve", "--config", str(other), "--conditions", " , ", "--quiet"]) == 2
+    assert "names no condition" in capsys.readouterr().err
+    # status --config: every run the file asks for, started or not, and the time the rest needs at
+    # the pace the condition's runs last ran (here 36 s a generation: 3 generations left)
+    (tmp_path / "part" / "adult" / "seed_0002" / "_log.jsonl").write_text(
+        '{"generation": 3, "wall_s": 110.0, "evaluation_s": 108.0, "time": 2000.0}\n')
+    more = tmp_path / "more.toml"
+    more.write_text(other.read_text() + '"muscle0.25" = "muscle:0.25@3"\n')
+    assert cli_main(["status", "--config", str(more)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert "adult: 1/2 runs done, 3/6 generations checkpointed" in out[0]
+    assert "left: seed_0001 (about 2 worker-minutes of evaluation at 36 s a generation a run" in out[0]
+    assert "muscle0.5: 2/2 runs done, 6/6 generations checkpointed" in out[1] and "left" not in out[1]
+    assert out[2].endswith("muscle0.25: 0/2 runs done, 0/6 generations checkpointed; left: seed_0001, seed_0002 "
+                           "(pace not measured yet)")
+    for args, message in ((["status"], "needs run folders or --config"),
+                          (["status", str(tmp_path / "part"), "--config", str(other)], "(one of them)"),
+                          (["status", str(tmp_path / "part"), "--out", "x"], "it needs --config")):
+        assert cli_main(args) == 2 and message in capsys.readouterr().err
+    # the figure of a part of the conditions is the whole study's: every condition with runs
+    drawn = []
+    monkeypatch.setattr(experiment, "evolve", lambda tasks, dirs, out, **kw: drawn.append(dirs) or out / "f.png")
+    assert cli_main(["evolve", "--config", str(more), "--conditions", "muscle0.25", "--quiet"]) == 0
+    assert [d.name for d in drawn[0]] == ["adult", "muscle0.5", "muscle0.25"]
     # the file's settings are the file's: given again on the command line they are refused, not ignored
     from agents.cli import FILE_SETTINGS
 

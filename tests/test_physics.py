@@ -320,5 +320,10 @@ def test_libm_functions_are_the_c_librarys_value_by_value():
     y = x[:, :1]
     out = libm.atan2(y, x[0])
     assert out.shape == (3, 5)
-    assert out[2, 4] == math.atan2(y[2, 0], x[0, 4])
-    assert libm.cos(0.0).shape == ()
+    assert out.tolist() == [[math.atan2(y[i, 0], x[0, j]) for j in range(5)] for i in range(3)]
+    edges = [0.0, -0.0, 1.0, -1.0, math.inf, -math.inf]
+    grid = np.array([(a, b) for a in edges for b in edges])
+    got = libm.atan2(grid[:, 0], grid[:, 1])
+    want = [math.atan2(a, b) for a, b in grid.tolist()]
+    assert [math.copysign(1.0, v) for v in got] == [math.copysign(1.0, v) for v in want] and got.tolist() == want
+    assert libm.cos(0.0).shape == () and libm.sin(np.zeros((0, 3))).shape == (0, 3)

@@ -443,8 +443,9 @@ def test_recorded_gaits_give_their_recorded_fitness_on_this_machine():
     """Three gaits whose fitness a run recorded on another machine (an AVX-512 Zen 4, where LLVM's
     loops run on 8-double registers) travel what it recorded, to the last bit, on this one: a
     shuffler, and rollers of 52 and 63 turns at mass 0.25 and 0.1, which amplify any rounding
-    difference (a study spread over machines resumes to the records of one run), and turn as
-    recorded (libm's atan2, not numpy's, which differs between CPUs).  A change of the model
+    difference (a study spread over machines resumes to the records of one run).  Their turns
+    were recorded on an AVX2 machine after the turns took libm's atan2 (numpy's differs between
+    CPUs), so for turns this checks other machines against that one.  A change of the model
     that moves the last bits fails here: bump its dynamics version and record them again."""
     import json
 

@@ -1,13 +1,15 @@
-"""Elementary functions of arrays by the C library, with the same bits on every CPU.
+"""Elementary functions of arrays by the C library, as the compiled kernels call it.
 
 numpy dispatches its own ``sin``, ``cos``, ``exp``, ``log`` and ``arctan2`` on the CPU: on
 AVX-512 machines it takes code of its own (its ``X86_V4`` target, see
 ``numpy._core._multiarray_umath.__cpu_targets_info__``), which differs from libm's in the last
 bits (the voxel robot's turns did, between an AVX-512 and an AVX2 machine).  Whatever feeds a
 simulation or a record (a body's geometry, its gait's phases, drag, selection) takes these
-instead, as the compiled kernels call libm: a run resumed on another machine then writes the
-records it would have written.  Elsewhere numpy's agree with libm's (on an AVX2 machine, for
-2 M random arguments each), so nothing made there changes.
+instead, as the compiled kernels call libm, so that a run resumed on another machine writes the
+records it would have written, as far as the C library gives the same bits there (glibc picks
+its own variants by CPU too: x86-64 machines with FMA take the same ones).  Elsewhere numpy's
+agree with libm's (on an AVX2 machine, for 2 M random arguments each), so nothing made there
+changes.  For finite arguments inside each function's domain (``math`` raises outside it).
 """
 
 from __future__ import annotations
