@@ -327,3 +327,38 @@ def test_libm_functions_are_the_c_librarys_value_by_value():
     want = [math.atan2(a, b) for a, b in grid.tolist()]
     assert [math.copysign(1.0, v) for v in got] == [math.copysign(1.0, v) for v in want] and got.tolist() == want
     assert libm.cos(0.0).shape == () and libm.sin(np.zeros((0, 3))).shape == (0, 3)
+
+
+def test_what_feeds_the_kernels_takes_libm_not_numpys_dispatched_functions():
+    """numpy's transcendental ufuncs take their own code on AVX-512 CPUs; host code that feeds a
+    simulation or a record calls devoevo_gym.physics.libm (or math) instead.  Compiled kernels
+    call libm themselves; drawing and RL observations are not records."""
+    import ast
+    from pathlib import Path
+
+    dispatched = {"sin", "cos", "tan", "exp", "exp2", "expm1", "log", "log2", "log10", "log1p", "arctan2",
+                  "arctan", "arcsin", "arccos", "power", "sinh", "cosh", "tanh", "cbrt"}
+    allowed = {"observe", "draw", "draw_voxel_robot", "draw_voxelyze_robot", "draw_closed_loop"}
+    root = Path(__file__).resolve().parents[1]
+    files = [*(root / "devoevo_gym" / "physics").glob("*.py"), *(root / "devoevo_gym" / "robots").glob("*.py"),
+             root / "devoevo_gym" / "development.py", root / "devoevo_gym" / "morphology.py",
+             *(root / "agents").glob("*.py")]
+    found = []
+    for path in files:
+        tree = ast.parse(path.read_text())
+
+        def visit(node, where):
+            if isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+                compiled = any("njit" in ast.unparse(d) or "vectorize" in ast.unparse(d)
+                               for d in getattr(node, "decorator_list", []))
+                if compiled or node.name in allowed:
+                    return
+                where = node.name
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr in dispatched
+                    and isinstance(node.func.value, ast.Name) and node.func.value.id == "np"):
+                found.append(f"{path.relative_to(root)}:{node.lineno} np.{node.func.attr} in {where}")
+            for child in ast.iter_child_nodes(node):
+                visit(child, where)
+
+        visit(tree, "<module>")
+    assert not found, found
