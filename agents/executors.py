@@ -169,7 +169,7 @@ class _Progress:
 
     @staticmethod
     def _state(config, run_dir, since):
-        """(generations done, best fitness or None, evaluations per generation or None) of a run."""
+        """(generations done, best fitness so far or None, evaluations per generation or None) of a run."""
         try:
             state = run_state(run_dir)
         except Exception:  # noqa: BLE001  (a folder being written: counted next time)
@@ -194,7 +194,7 @@ class _Progress:
         elapsed = time.perf_counter() - self.start
         rate = evaluations / elapsed if elapsed > 0 else 0.0
         self.bar.n = done
-        self.bar.set_postfix_str(f"runs {runs_done}/{len(self.tasks)}, best {max(best) if best else float('nan'):.1f}, "
+        self.bar.set_postfix_str(f"runs {runs_done}/{len(self.tasks)}, best so far {max(best) if best else float('nan'):.1f}, "
                                  f"{rate:.0f} evals/s")
         self.bar.refresh()
 

@@ -281,7 +281,7 @@ def report_conditions(paths) -> list[Path]:
 
 
 def status(paths=(), spec=None, out=None) -> list[str]:
-    """One line per condition: runs done, generations checkpointed, best fitness, runs left and
+    """One line per condition: runs done, generations checkpointed, best fitness so far, runs left and
     the evaluation time they need at the pace the condition's runs last ran.  ``paths``:
     condition or experiment folders (the runs they hold); ``spec``: an experiment file's
     settings (every run it asks for, started or not), written to ``out`` (default: its own).
@@ -314,7 +314,7 @@ def status(paths=(), spec=None, out=None) -> list[str]:
         paces = [p for p in (evaluation_pace(r) for r, _ in runs if r.exists()) if p is not None]
         line = (f"{cond}: {finished}/{len(runs)} runs done, {gens}/{total} generations checkpointed"
                 + (f" ({stopped} stopped early by their optimiser)" if stopped else "")
-                + (f", best fitness {max(best):.2f}" if best else "")
+                + (f", best fitness so far {max(best):.2f}" if best else "")
                 + (f"; left: {', '.join(left[:10])}{' ...' if len(left) > 10 else ''}" if left else ""))
         if left:
             if paces:

@@ -7,7 +7,7 @@ One folder per run (one seed of one condition)::
                           format_version (older formats: agents.migrations)
       _checkpoint.json    last checkpointed generation, optimiser state, record files
       _log.jsonl          timings (wall clock lives here, never in the records)
-      _progress.json      latest generation and best fitness, for progress bars
+      _progress.json      latest generation and best fitness so far, for progress bars
       _lock               locked by the process running the run
       gen-000001-000050.parquet, gen-000051-000100.parquet, ...
 
@@ -124,11 +124,11 @@ def write_chunk(run_dir: Path, rows: dict, first: int, last: int) -> str:
     return name
 
 
-def check_chunk(run_dir: Path, name: str, first: int, last: int) -> int:
-    """Verify a record file is readable and holds generations first..last; returns its row count."""
+def check_chunk(run_dir: Path, name: str, first: int, last: int) -> float:
+    """Verify a record file is readable and holds generations first..last; returns its best fitness."""
     path = Path(run_dir) / name
     try:
-        table = pq.read_table(path, columns=["generation"])
+        table = pq.read_table(path, columns=["generation", "fitness"])
     except Exception as exc:  # noqa: BLE001  (pyarrow raises several types for corrupt files)
         raise RunFolderError(f"{path}: the records are unreadable ({exc}); "
                              f"delete the run folder to start it over") from None
@@ -136,7 +136,8 @@ def check_chunk(run_dir: Path, name: str, first: int, last: int) -> int:
     if len(generations) == 0 or generations.min() != first or generations.max() != last:
         raise RunFolderError(f"{path}: the records do not hold generations {first}-{last}; "
                              f"delete the run folder to start it over")
-    return len(generations)
+    fitness = np.asarray(table.column("fitness"), dtype=np.float64)
+    return float(np.nanmax(fitness)) if np.isfinite(fitness).any() else -np.inf
 
 
 def empty_rows() -> dict:

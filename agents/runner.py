@@ -210,7 +210,7 @@ class Evaluator:
 def run_evolution(config: RunConfig, run_dir, on_generation=None) -> Path:
     """Run (or resume) one evolutionary run in ``run_dir``.
 
-    :param on_generation: optional callback ``(generation, best_fitness, evaluations)``.
+    :param on_generation: optional callback ``(generation, best fitness so far, evaluations)``.
     :raises RunFolderError: if the folder holds another config or corrupt files.
     """
     error = run_cohort([(config, run_dir)], on_generation)[0]
@@ -235,8 +235,8 @@ def run_cohort(tasks, on_generation=None) -> list:
     own folder, lock, checkpoints and records.
 
     :param tasks: ``(RunConfig, run_dir)`` pairs with one :func:`cohort_key`.
-    :param on_generation: optional callback ``(generation, best_fitness, evaluations)`` after
-        each run's generation.
+    :param on_generation: optional callback ``(generation, best fitness so far, evaluations)``
+        after each run's generation.
     :returns: for each task, None or the :class:`RunFolderError` that stopped it (the
         others run on).
     """
@@ -276,7 +276,7 @@ def run_cohort(tasks, on_generation=None) -> list:
                 run.tell(genotypes[k], fitness[part], {key: np.asarray(v)[part] for key, v in info.items()},
                          morphology, seconds * len(genotypes[k]) / lanes[-1])
                 if on_generation is not None:
-                    on_generation(generation, float(fitness[part].max()), run.evaluations)
+                    on_generation(generation, run.best, run.evaluations)
         for run in runs:
             if run.config.adult_reevaluation and not (run.run_dir / records.ADULT_REEVALUATION).exists():
                 _reevaluate_on_adult(run.config, run.run_dir)
@@ -304,7 +304,9 @@ class _Run:
 
     def __init__(self, config: RunConfig, run_dir: Path, dim: int):
         self.config, self.run_dir = config, run_dir
-        self.generation, self.optimizer, self.chunks, self.stopped = _prepare(config, run_dir, dim)
+        # best: the best fitness of all the run's evaluations so far.  Not the last generation's:
+        # AFPO does not evaluate its survivors again, so a champion may be many generations old.
+        self.generation, self.optimizer, self.chunks, self.stopped, self.best = _prepare(config, run_dir, dim)
         self.rows, self.first = records.empty_rows(), self.generation
         self.eval_time, self.wall_start, self.last_progress = 0.0, time.perf_counter(), 0.0
         self.evaluations = 0
@@ -319,6 +321,8 @@ class _Run:
         self.eval_time += eval_seconds
         optimizer.tell(genotypes, fitness)
         self.evaluations += len(genotypes)
+        if np.isfinite(fitness).any():
+            self.best = max(self.best, float(np.nanmax(fitness)))
         self.stopped = _jsonable(optimizer.stop())
         _append_rows(self.rows, config.seed, generation, optimizer.member_ids, optimizer.parent_ids,
                      genotypes, fitness, info, morphology)
@@ -327,7 +331,7 @@ class _Run:
         if now - self.last_progress > PROGRESS_EVERY_S or last:
             records.write_json_atomic(self.run_dir / records.PROGRESS, {
                 "generation": generation, "generations": config.generations,
-                "best_fitness": float(fitness.max()), "evaluations": self.evaluations,
+                "best_fitness": self.best if np.isfinite(self.best) else None, "evaluations": self.evaluations,
                 "evaluations_per_generation": int(optimizer.evaluations_per_generation)})
             self.last_progress = now
         if generation % config.checkpoint_every == 0 or last:
@@ -487,7 +491,7 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
 
     optimizer = config.make_optimizer(dim)
     checkpoint_path = run_dir / records.CHECKPOINT
-    chunks, start, stopped = [], 1, {}
+    chunks, start, stopped, best = [], 1, {}, -np.inf
     if checkpoint_path.exists():
         checkpoint = records.read_json(checkpoint_path, "checkpoint")
         generation = checkpoint_generation(checkpoint, checkpoint_path)
@@ -506,7 +510,7 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
                 raise records.RunFolderError(f"{checkpoint_path}: unexpected record file name {name!r}") from None
             if a != first:
                 raise records.RunFolderError(f"{run_dir}: record files do not follow each other ({name})")
-            records.check_chunk(run_dir, name, a, b)
+            best = max(best, records.check_chunk(run_dir, name, a, b))
             first = b + 1
         if first != generation + 1:
             raise records.RunFolderError(f"{run_dir}: records end at generation {first - 1}, "
@@ -518,4 +522,4 @@ def _prepare(config: RunConfig, run_dir: Path, dim: int):
             stale.unlink()
     for tmp in run_dir.glob(".*.tmp"):
         tmp.unlink()
-    return start, optimizer, chunks, stopped
+    return start, optimizer, chunks, stopped, best

@@ -140,6 +140,24 @@ def test_resume_after_a_death_between_records_and_checkpoint(tmp_path, monkeypat
     pd.testing.assert_frame_equal(reference, read(tmp_path / "crash"))
 
 
+def test_progress_and_status_show_the_best_fitness_so_far(tmp_path, monkeypatch):
+    """Not the last generation's best: AFPO without re-evaluation keeps its champion without
+    evaluating it again, so the last generation's evaluations may all be worse."""
+    from agents import runner
+
+    config = fast_config(generations=6, optimizer="afpo", optimizer_kwargs={"population": 3, "reevaluate": False})
+    run = _interrupted(config, tmp_path / "cond" / "seed_0001", monkeypatch)   # checkpoint at 2
+    # on resume the best so far comes back from the records the checkpoint holds
+    assert runner._Run(config, run, runner.Evaluator(config).dim).best == read(run).fitness.max()
+    run_evolution(config, run)
+    frame = read(run)
+    best, last = frame.fitness.max(), frame[frame.generation == 6].fitness.max()
+    assert records.read_json(run / records.PROGRESS, "progress")["best_fitness"] == best
+    assert experiment.status([tmp_path / "cond"])[0].startswith(
+        f"{tmp_path / 'cond'}: 1/1 runs done, 6/6 generations checkpointed, best fitness so far {best:.2f}")
+    assert best > last                    # this seed's champion is older than its last generation
+
+
 def test_resume_after_kill_9(tmp_path):
     """A real SIGKILL in the middle of a run (and of a generation), then the same command."""
     out = tmp_path / "runs"
@@ -730,10 +748,10 @@ def test_progress_rate_uses_what_the_optimizer_says_a_generation_costs(tmp_path,
     assert bar.bar.n == 2                 # it resumes from its checkpoint: 3 and 4 are done over
     progress(3, written_at=1003.0)
     bar.update(0)
-    assert bar.bar.n == 3 and bar.bar.postfix.endswith("best 1.5, 2 evals/s")  # never backwards
+    assert bar.bar.n == 3 and bar.bar.postfix.endswith("best so far 1.5, 2 evals/s")  # never backwards
     progress(6, written_at=1004.0)        # 4 generations of 7 evaluations in 4 s
     bar.update(0)
-    assert bar.bar.n == 6 and bar.bar.postfix.endswith("best 1.5, 7 evals/s")
+    assert bar.bar.n == 6 and bar.bar.postfix.endswith("best so far 1.5, 7 evals/s")
     bar.bar.close()
 
 

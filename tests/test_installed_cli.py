@@ -64,7 +64,7 @@ def test_status_report_and_replay(user_dir):
     if not (user_dir / "runs" / "oes-file").exists():
         test_plugin_optimizer_as_module_from_the_cwd_and_as_a_file(user_dir)
     status = devoevo(user_dir, "status", "runs/oes", "runs/oes-file").stdout.splitlines()
-    assert status[0].startswith("runs/oes: 2/2 runs done, 4/4 generations checkpointed, best fitness ")
+    assert status[0].startswith("runs/oes: 2/2 runs done, 4/4 generations checkpointed, best fitness so far ")
     assert status[1].startswith("runs/oes-file: 2/2 runs done")
 
     out = devoevo(user_dir, "report", "runs/oes", "runs/oes-file", "--out", "report").stdout
