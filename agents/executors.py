@@ -179,7 +179,7 @@ class _Progress:
         reached = state["generation"] if fresh else state["checkpointed"]
         # a run its optimiser stopped early counts as all its generations
         done = config.generations if state["stopped"] else min(reached, config.generations)
-        return done, state["best_fitness"], state["evaluations_per_generation"]
+        return done, state["best_so_far"], state["evaluations_per_generation"]
 
     def update(self, runs_done: int):
         if self.bar is None:

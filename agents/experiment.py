@@ -303,13 +303,13 @@ def status(paths=(), spec=None, out=None) -> list[str]:
         conditions += [(cond, [(run, None) for run in _run_folders(cond)]) for cond in found]
     for cond, runs in conditions:
         states = [run_state(r) if r.exists() else {"done": False, "checkpointed": 0, "generations": g,
-                                                    "stopped": None, "best_fitness": None}
+                                                    "stopped": None, "best_so_far": None}
                   for r, g in runs]
         finished = sum(s["done"] for s in states)
         gens = sum(s["checkpointed"] for s in states)
         total = sum(s["generations"] or g or 0 for s, (_, g) in zip(states, runs))
         stopped = sum(bool(s["stopped"]) for s in states)
-        best = [s["best_fitness"] for s in states if s["best_fitness"] is not None]
+        best = [s["best_so_far"] for s in states if s["best_so_far"] is not None]
         left = [r.name for (r, _), s in zip(runs, states) if not s["done"]]
         paces = [p for p in (evaluation_pace(r) for r, _ in runs if r.exists()) if p is not None]
         line = (f"{cond}: {finished}/{len(runs)} runs done, {gens}/{total} generations checkpointed"

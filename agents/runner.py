@@ -310,6 +310,12 @@ class _Run:
         self.rows, self.first = records.empty_rows(), self.generation
         self.eval_time, self.wall_start, self.last_progress = 0.0, time.perf_counter(), 0.0
         self.evaluations = 0
+        progress = run_dir / records.PROGRESS
+        if not self.active and progress.exists() and np.isfinite(self.best):
+            # a finished run's progress file from before 0.5 gets its best so far
+            document = records.read_json(progress, "progress file")
+            if isinstance(document, dict) and "best_so_far" not in document:
+                records.write_json_atomic(progress, {**document, "best_so_far": self.best})
 
     @property
     def active(self) -> bool:
@@ -331,7 +337,7 @@ class _Run:
         if now - self.last_progress > PROGRESS_EVERY_S or last:
             records.write_json_atomic(self.run_dir / records.PROGRESS, {
                 "generation": generation, "generations": config.generations,
-                "best_fitness": self.best if np.isfinite(self.best) else None, "evaluations": self.evaluations,
+                "best_so_far": self.best if np.isfinite(self.best) else None, "evaluations": self.evaluations,
                 "evaluations_per_generation": int(optimizer.evaluations_per_generation)})
             self.last_progress = now
         if generation % config.checkpoint_every == 0 or last:
@@ -417,7 +423,8 @@ def run_state(run_dir) -> dict:
     return {"checkpointed": done, "generations": total,
             "done": bool(total and (done >= total or stopped)), "stopped": stopped,
             "generation": max(done, progress["generation"] if progress else 0),
-            "best_fitness": progress["best_fitness"] if progress else None,
+            # None in a progress file of version 0.4 or before, which held its last generation's best
+            "best_so_far": progress.get("best_so_far") if progress else None,
             "evaluations_per_generation": progress.get("evaluations_per_generation") if progress else None}
 
 

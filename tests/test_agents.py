@@ -152,10 +152,17 @@ def test_progress_and_status_show_the_best_fitness_so_far(tmp_path, monkeypatch)
     run_evolution(config, run)
     frame = read(run)
     best, last = frame.fitness.max(), frame[frame.generation == 6].fitness.max()
-    assert records.read_json(run / records.PROGRESS, "progress")["best_fitness"] == best
+    assert records.read_json(run / records.PROGRESS, "progress")["best_so_far"] == best
     assert experiment.status([tmp_path / "cond"])[0].startswith(
         f"{tmp_path / 'cond'}: 1/1 runs done, 6/6 generations checkpointed, best fitness so far {best:.2f}")
     assert best > last                    # this seed's champion is older than its last generation
+    # a finished folder of 0.4, whose progress held the last generation's best: status leaves it
+    # out until the runner opens the folder again (running nothing) and writes the best so far
+    old = {k: v for k, v in records.read_json(run / records.PROGRESS, "progress").items() if k != "best_so_far"}
+    records.write_json_atomic(run / records.PROGRESS, {**old, "best_fitness": last})
+    assert experiment.status([tmp_path / "cond"])[0].endswith("6/6 generations checkpointed")
+    run_evolution(config, run)
+    assert records.read_json(run / records.PROGRESS, "progress")["best_so_far"] == best
 
 
 def test_resume_after_kill_9(tmp_path):
@@ -737,7 +744,7 @@ def test_progress_rate_uses_what_the_optimizer_says_a_generation_costs(tmp_path,
 
     def progress(generation, written_at):
         records.write_json_atomic(run / records.PROGRESS, {"generation": generation, "generations": 10,
-                                                           "best_fitness": 1.5, "evaluations": 0,
+                                                           "best_so_far": 1.5, "evaluations": 0,
                                                            "evaluations_per_generation": 7})
         os.utime(run / records.PROGRESS, (written_at, written_at))
     progress(4, written_at=50.0)          # killed at generation 4, past its checkpoint at 2
