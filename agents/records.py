@@ -136,8 +136,14 @@ def check_chunk(run_dir: Path, name: str, first: int, last: int) -> float:
     if len(generations) == 0 or generations.min() != first or generations.max() != last:
         raise RunFolderError(f"{path}: the records do not hold generations {first}-{last}; "
                              f"delete the run folder to start it over")
-    fitness = np.asarray(table.column("fitness"), dtype=np.float64)
-    return float(np.nanmax(fitness)) if np.isfinite(fitness).any() else -np.inf
+    return best_of(table.column("fitness"))
+
+
+def best_of(fitness) -> float:
+    """The best finite fitness, or -inf where there is none."""
+    fitness = np.asarray(fitness, dtype=np.float64)
+    finite = fitness[np.isfinite(fitness)]
+    return float(finite.max()) if finite.size else -np.inf
 
 
 def empty_rows() -> dict:

@@ -327,8 +327,7 @@ class _Run:
         self.eval_time += eval_seconds
         optimizer.tell(genotypes, fitness)
         self.evaluations += len(genotypes)
-        if np.isfinite(fitness).any():
-            self.best = max(self.best, float(np.nanmax(fitness)))
+        self.best = max(self.best, records.best_of(fitness))
         self.stopped = _jsonable(optimizer.stop())
         _append_rows(self.rows, config.seed, generation, optimizer.member_ids, optimizer.parent_ids,
                      genotypes, fitness, info, morphology)
