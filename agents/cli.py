@@ -247,8 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="threads per run, over tiles of its batch (same records whatever the number)")
     evolve.add_argument("--cohort-lanes", type=_positive_int, default=COHORT_LANES,
                         help=f"runs differing only in their seed are evaluated together, about this many "
-                             f"lanes a batch (default {COHORT_LANES}; 1 = each run alone, to spread runs over "
-                             f"more CPUs than there are cohorts); same records whatever the number")
+                             f"lanes a batch (default {COHORT_LANES}; 1 = each run alone); cut further while there "
+                             f"are fewer cohorts than workers; same records whatever the number")
     evolve.add_argument("--executor", choices=["local", "ray"], default="local")
     evolve.add_argument("--address", help="Ray cluster address (default: start a local one)")
     evolve.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -125,9 +125,12 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
-def cohorts(tasks, lanes: int = COHORT_LANES) -> list[list]:
+def cohorts(tasks, lanes: int = COHORT_LANES, workers: int = 1) -> list[list]:
     """Group the runs that differ only in their seed into cohorts of about ``lanes`` lanes
-    (at least one run each), ordered by their first run's place in ``tasks``."""
+    (at least one run each), ordered by their first run's place in ``tasks``.  While there are
+    fewer cohorts than ``workers``, the largest is cut in two: a cohort is one worker's task, and
+    two runs side by side on two workers finish sooner than in one World on one (records do not
+    depend on it)."""
     groups = {}
     for index, (config, run_dir) in enumerate(tasks):
         groups.setdefault(cohort_key(config), []).append((index, config, run_dir))
@@ -140,6 +143,11 @@ def cohorts(tasks, lanes: int = COHORT_LANES) -> list[list]:
             evaluator.close()
         size = max(1, int(lanes) // max(int(per_run), 1))
         out += [group[i:i + size] for i in range(0, len(group), size)]
+    while out and len(out) < int(workers) and max(len(cohort) for cohort in out) > 1:
+        largest = max(out, key=len)
+        out.remove(largest)
+        half = (len(largest) + 1) // 2
+        out += [largest[:half], largest[half:]]
     out.sort(key=lambda cohort: cohort[0][0])
     return [[(config, run_dir) for _, config, run_dir in cohort] for cohort in out]
 
@@ -209,7 +217,8 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
     """Run every (RunConfig, run_dir) task; resumes those already started.
 
     Runs that differ only in their seed go in cohorts of about ``cohort_lanes``
-    lanes (:func:`cohorts`), each cohort one task of the executor.
+    lanes, at least ``workers`` cohorts where there are as many runs (:func:`cohorts`),
+    each cohort one task of the executor.
 
     :param threads: threads each cohort simulates its batch in (records do not depend on it).
     :param executor: ``"local"`` (process pool; in-process for 1 worker) or ``"ray"``.
@@ -234,7 +243,7 @@ def run_many(tasks, executor: str = "local", workers: int = 1, address: str | No
             pending.append((config, run_dir))
     progress = _Progress(tasks, quiet)
     done = len(tasks) - len(pending) - len(failures)
-    groups = cohorts(pending, cohort_lanes) if pending else []
+    groups = cohorts(pending, cohort_lanes, workers) if pending else []
 
     def finished_cohort(run_dirs, errors):
         """Count a cohort's runs; a failed run does not stop the others (all are reported at the end)."""

@@ -496,6 +496,19 @@ def test_cohorts_group_runs_that_differ_only_in_their_seed(tmp_path):
         run_cohort([a[0], b[1]])
 
 
+def test_cohorts_leave_no_worker_idle(tmp_path):
+    """Fewer cohorts than workers: the largest is cut in two until every worker has one (or each
+    run is alone); runs keep their order.  The records do not change (the test above)."""
+    tasks = [(fast_config(seed=s), tmp_path / f"seed_{s:04d}") for s in range(1, 6)]
+    seeds = lambda groups: [[c.seed for c, _ in g] for g in groups]          # noqa: E731
+    assert seeds(cohorts(tasks[:2])) == [[1, 2]]                              # one worker: one World
+    assert seeds(cohorts(tasks[:2], workers=2)) == [[1], [2]]
+    assert seeds(cohorts(tasks, workers=3)) == [[1, 2], [3], [4, 5]]
+    assert seeds(cohorts(tasks, workers=8)) == [[1], [2], [3], [4], [5]]
+    assert seeds(cohorts(tasks, lanes=10, workers=2)) == [[1, 2], [3, 4], [5]]   # enough already
+    assert cohorts([], workers=2) == []
+
+
 @pytest.mark.slow
 def test_identical_records_across_executors(tmp_path):
     run_many(_tasks(tmp_path / "inline"), workers=1, quiet=True)
