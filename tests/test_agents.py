@@ -498,7 +498,8 @@ def test_cohorts_group_runs_that_differ_only_in_their_seed(tmp_path):
 
 def test_cohorts_leave_no_worker_idle(tmp_path):
     """Fewer cohorts than workers: the largest is cut in two until every worker has one (or each
-    run is alone); runs keep their order.  The records do not change (the test above)."""
+    run is alone); runs keep their order.  Records do not depend on the cut
+    (test_cohorts_give_each_run_its_solo_records)."""
     tasks = [(fast_config(seed=s), tmp_path / f"seed_{s:04d}") for s in range(1, 6)]
     seeds = lambda groups: [[c.seed for c, _ in g] for g in groups]          # noqa: E731
     assert seeds(cohorts(tasks[:2])) == [[1, 2]]                              # one worker: one World
