@@ -244,7 +244,7 @@ def _rotvec(w, x, y, z):
     Voxelyze scales (x, y, z) by f = 2 acos(w) / sqrt(1 - w^2), or by its approximation
     2 sqrt((2 - 2 w) / (1 - w^2)) = 2 sqrt 2 / sqrt(1 + w) below 5.6 degrees.  Here acos is
     fdlibm's asin in its three ranges, with u = sqrt(1 + w) and v = sqrt(1 - w), so that
-    sqrt(1 - w^2) = u v cancels against the asin's sqrt: two square roots and three divisions,
+    sqrt(1 - w^2) = u v cancels against the asin's sqrt: two square roots and two divisions,
     no libm call, no branch (a call would keep the lane loop scalar).
     """
     wc = w if w < 1.0 else 1.0
@@ -256,11 +256,11 @@ def _rotvec(w, x, y, z):
     sl = 1.0 - w * w
     near = sl < SLTHRESH_ACOS2SQRT
     # w >= 1/2: acos = 2 asin(v / sqrt 2), so f = 2 sqrt 2 (1 + r) / u; near 1, Voxelyze's 2 sqrt 2 / u
-    f_u = 2.0 * _SQRT2 * (1.0 if near else 1.0 + r) / u
-    # |w| < 1/2: acos = pi / 2 - asin w; w <= -1/2: acos = pi - 2 asin(u / sqrt 2)
+    # |w| < 1/2: acos = pi / 2 - asin w, so f = 2 acos / (u v); w <= -1/2: acos = pi - 2 asin(u / sqrt 2).
+    # The two cases select their numerator and denominator, and share one division.
     angle = _PIO2 - (wc + wc * r) if aw < 0.5 else _PI - _SQRT2 * u * (1.0 + r)
-    f_uv = 2.0 * angle / (u * v)
-    f = f_u if (near | (wc >= 0.5)) else f_uv
+    by_u = near | (wc >= 0.5)
+    f = ((2.0 * _SQRT2 * (1.0 if near else 1.0 + r)) if by_u else 2.0 * angle) / (u if by_u else u * v)
     zero = sl <= 0.0
     return (0.0 if zero else x * f), (0.0 if zero else y * f), (0.0 if zero else z * f)
 
@@ -316,7 +316,7 @@ def _bond_geometry(e, b, ia, ib, i0, i1, i2, sy, sz, pos, quat, scale, small):
     Returns (is_small, changed, p2x, p2y, p2z, a1x, a1y, a1z, a2x, a2y, a2z, rw, rx, ry, rz):
     the bond's small-angle mode and whether it switched this step, the deformation and the
     rotation TotalRot from world (in the bond's +x frame) to the bond's local frame.  Both
-    modes are computed and one is selected.
+    modes are computed and one is selected (they share the second voxel's rotation vector).
     """
     dx = pos[i0, ib, b] - pos[i0, ia, b]
     dy = sy * (pos[i1, ib, b] - pos[i1, ia, b])
@@ -339,17 +339,19 @@ def _bond_geometry(e, b, ia, ib, i0, i1, i2, sy, sz, pos, quat, scale, small):
     to_large = ((not nw > SMALLISH_ANGLE_W) | (turn > HYSTERESIS * SA_BOND_BEND_RAD)
                 | (extend > HYSTERESIS * SA_BOND_EXT_PERC))
     is_small = (was_small & (not to_large)) | ((not was_small) & to_small)
-    s2x, s2y, s2z = _rotvec(nw, nx, ny, nz)                  # small-angle mode
     qw, qx, qy, qz = _to_pos_x(px, py, pz)                    # large-angle mode
     lw, lx, ly, lz = _qmul(qw, qx, qy, qz, w1, -x1, -y1, -z1)
     length = np.sqrt(dx * dx + dy * dy + dz * dz)
     l1x, l1y, l1z = _rotvec(qw, qx, qy, qz)
     tw, tx, ty, tz = _qmul(lw, lx, ly, lz, w2, x2, y2, z2)
-    l2x, l2y, l2z = _rotvec(tw, tx, ty, tz)
+    # the second voxel's angle: of the relative rotation in the small-angle mode, of TotalRot's
+    # in the large; the mode selects the quaternion, and one rotation vector serves both
+    a2x, a2y, a2z = _rotvec(nw if is_small else tw, nx if is_small else tx, ny if is_small else ty,
+                            nz if is_small else tz)
     if is_small:
-        return (True, not was_small, px - nominal, py, pz, 0.0, 0.0, 0.0, s2x, s2y, s2z,
+        return (True, not was_small, px - nominal, py, pz, 0.0, 0.0, 0.0, a2x, a2y, a2z,
                 w1, -x1, -y1, -z1)
-    return False, was_small, length - nominal, 0.0, 0.0, l1x, l1y, l1z, l2x, l2y, l2z, lw, lx, ly, lz
+    return False, was_small, length - nominal, 0.0, 0.0, l1x, l1y, l1z, a2x, a2y, a2z, lw, lx, ly, lz
 
 
 @njit(**_JIT)
