@@ -65,6 +65,18 @@ def _cost_matched(text):
     return condition, int(generation), other
 
 
+def _compare(text):
+    """CONDITION@GENERATION:OTHER@GENERATION, e.g. devo-evo@30:devo-evo@120."""
+    sides = text.split(":")
+    parsed = [(name, int(g)) for name, at, g in (side.rpartition("@") for side in sides)
+              if name and at and g.isdigit() and int(g) >= 1] if len(sides) == 2 else []
+    if len(parsed) != 2:
+        raise argparse.ArgumentTypeError(f"expected CONDITION@GENERATION:OTHER@GENERATION, e.g. "
+                                         f"devo-evo@30:devo-evo@120, got {text!r}")
+    (condition, generation), (other, other_generation) = parsed
+    return condition, generation, other, other_generation
+
+
 # what an experiment file sets for every condition: with --config, the file's word stands
 FILE_SETTINGS = (("--schedule", "schedule"), ("--generations", "generations"), ("--population", "population"),
                  ("--optimizer", "optimizer"), ("--checkpoint-every", "checkpoint_every"),
@@ -144,7 +156,8 @@ def cmd_plot(args) -> int:
 
 
 def cmd_report(args) -> int:
-    path = experiment.report(args.dirs, args.out, at=args.at, pairs=args.pair, cost_matched=args.cost_matched)
+    path = experiment.report(args.dirs, args.out, at=args.at, pairs=args.pair, cost_matched=args.cost_matched,
+                             compared=args.compare)
     print(f"report: {path}")
     return 0
 
@@ -283,6 +296,10 @@ def build_parser() -> argparse.ArgumentParser:
                      metavar="CONDITION@GENERATION:OTHER",
                      help="voxel runs: CONDITION at GENERATION against OTHER at the generation of the same number "
                           "of evaluations, seed by seed (repeatable), e.g. devo-evo@200:evo-devo")
+    rep.add_argument("--compare", type=_compare, action="append", default=[],
+                     metavar="CONDITION@GENERATION:OTHER@GENERATION",
+                     help="voxel runs: CONDITION at one generation against OTHER (or itself) at another, seed by "
+                          "seed on the runs that have reached both (repeatable), e.g. devo-evo@30:devo-evo@120")
     rep.set_defaults(func=cmd_report)
 
     replay = sub.add_parser("replay", help="film the best member of a run's generation")

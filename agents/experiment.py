@@ -366,13 +366,14 @@ def _run_configs(dirs) -> list[dict]:
             for d in dirs for run in _run_folders(d)[:1] if (run / records.CONFIG).exists()]
 
 
-def report(paths, out, at: int | None = None, pairs=(), cost_matched=()) -> Path:
+def report(paths, out, at: int | None = None, pairs=(), cost_matched=(), compared=()) -> Path:
     """The report of condition or experiment folders (the first condition is the reference):
     the paper's, or Kriegman et al.'s for voxel runs; ``at``: as of that generation (starfish:
     and the first 50 generations after it, once every run has reached them; voxel: the runs that
     have reached it, up to it, so that runs still going compare at one generation), ``pairs``: more
     ``(condition, reference)`` pairs to test (voxel: at the last generation) and ``cost_matched``: ``(condition,
-    generation, other)`` comparisons at equal cost (voxel)."""
+    generation, other)`` comparisons at equal cost and ``compared``: ``(condition, generation, other,
+    other_generation)`` comparisons between generations (voxel)."""
     from agents import analysis
 
     dirs = report_conditions(paths)
@@ -384,9 +385,10 @@ def report(paths, out, at: int | None = None, pairs=(), cost_matched=()) -> Path
         development = {d.name: max((parse_schedule(c["schedule"]).length for c in _run_configs([d])), default=0)
                        for d in dirs}
         return analysis.voxel_report(dirs, out, development_end=max(development.values()) or None, at=at,
-                                     development=development, cost_matched=cost_matched, pairs=pairs)
-    if cost_matched:
-        raise ValueError("--cost-matched applies to voxel reports")
+                                     development=development, cost_matched=cost_matched, pairs=pairs,
+                                     compared=compared)
+    if cost_matched or compared:
+        raise ValueError("--cost-matched and --compare apply to voxel reports")
     # each condition's last generation of development across generations (records name conditions
     # by folder); evo-devo grows within every episode, so its bodies are never adult in its records
     development = {d.name: schedule.length for d in dirs for c in _run_configs([d])

@@ -1,5 +1,6 @@
 """Analyses on synthetic records with known answers; the report on a real run; evo-devo growth."""
 
+import argparse
 from pathlib import Path
 
 import numpy as np
@@ -7,6 +8,7 @@ import pandas as pd
 import pytest
 
 from agents import analysis
+from agents import cli as cli_module
 from agents.cli import main as cli_main
 from agents.records import load_records
 
@@ -298,7 +300,7 @@ def test_paired_tost_equivalence():
         analysis.tost_paired(a, b, margin=1, method="z")
 
 
-def test_report_on_a_tiny_real_run(tmp_path):
+def test_report_on_a_tiny_real_run(tmp_path, capsys):
     common = ["--generations", "3", "--seeds", "1-3", "--population", "1+2", "--episode-time", "12",
               "--checkpoint-every", "3", "--quiet"]
     assert cli_main(["evolve", "--schedule", "adult", "--out", str(tmp_path / "adult")] + common) == 0
@@ -348,6 +350,10 @@ def test_report_on_a_tiny_real_run(tmp_path):
         assert cli_main(["report", str(tmp_path / "adult"), "--pair", bad, "--out", str(tmp_path / "bad")]) == 2
     with pytest.raises(SystemExit):
         cli_main(["report", str(tmp_path / "adult"), "--pair", "adult", "--out", str(tmp_path / "bad")])
+    for voxel_only in (["--cost-matched", "mass0.125@1:adult"], ["--compare", "mass0.125@1:adult@2"]):
+        assert cli_main(["report", str(tmp_path / "adult"), str(tmp_path / "mass0.125"), "--out",
+                         str(tmp_path / "bad")] + voxel_only) == 2
+        assert "--cost-matched and --compare apply to voxel reports" in capsys.readouterr().err
     # as of generation 2 (the end of development): a run that has not got there is left out, and said so
     short = ["--generations", "1", "--seeds", "4", "--population", "1+2", "--episode-time", "12", "--quiet"]
     assert cli_main(["evolve", "--schedule", "adult", "--out", str(tmp_path / "adult")] + short) == 0
@@ -559,6 +565,39 @@ def test_cost_matched_comparison_and_classes_on_known_answers(tmp_path, monkeypa
     assert runs.loc["b", "discovered_in"] == "never" and np.isnan(runs.loc["b", "best_end_of_development"])
 
 
+def test_comparisons_between_generations_on_known_answers(tmp_path, monkeypatch):
+    """--compare: "a"'s best is 2g + seed, "b"'s g + seed / 2 (six seeds). a at 10 (20 + seed) against
+    itself at 5 (10 + seed): ahead on all 6 pairs, exact Wilcoxon p = 2/64; a at 5 against b at 10 is
+    the cost-matched comparison's row; a run short of the later generation is left out."""
+    frame = pd.concat([synthetic_run("a", s, 20, n=6, fitness=lambda g, i, s=s: 2.0 * g + s) for s in range(1, 7)]
+                      + [synthetic_run("b", s, 20, n=3, fitness=lambda g, i, s=s: g + 0.5 * s) for s in range(1, 7)]
+                      + [synthetic_run("a", 7, 8, n=6, fitness=lambda g, i: 1000.0)], ignore_index=True)
+    best = analysis.population_best(frame)
+    table = analysis.voxel.compared_table(best, [("a", 10, "a", 5), ("a", 5, "b", 10)])
+    within, across = table.iloc[0], table.iloc[1]
+    assert (within.pairs, within.higher, within["median"], within.other_median) == (6, 6, 23.5, 13.5)
+    assert within.p == pytest.approx(2 / 64)
+    assert (across.pairs, across.higher, across["median"], across.other_median) == (6, 6, 13.5, 11.75)
+    with pytest.raises(ValueError, match="no run of 'a' has reached generation 21"):
+        analysis.voxel.compared_table(best, [("a", 21, "a", 5)])
+    with pytest.raises(ValueError, match=r"no runs of \['c'\]"):
+        analysis.voxel.compared_table(best, [("c", 5, "a", 5)])
+    with pytest.raises(ValueError, match="with itself"):
+        analysis.voxel.compared_table(best, [("a", 5, "a", 5)])
+    # in the report: its own section and csv, Holm-adjusted with the report's other tests (b against a at
+    # the end, and the two comparisons: 3 tests, 3 x 2/64 at most)
+    monkeypatch.setattr(analysis.voxel, "load_records", lambda *dirs, **kwargs: frame)
+    text = analysis.voxel_report(["a", "b"], tmp_path, compared=[("a", 10, "a", 5), ("a", 5, "b", 10)]).read_text()
+    assert "## Between generations" in text and "| a (10) | 23.50 | a (5) | 13.50 | 6/6 | 0.0312 (0.0938) |" in text
+    assert pd.read_csv(tmp_path / "compared.csv").other_generation.tolist() == [5, 10]
+    # the command line's form, and its errors
+    assert cli_module._compare("devo-evo@30:devo-evo@120") == ("devo-evo", 30, "devo-evo", 120)
+    assert cli_module._compare("mass@0.5@3:evo@4") == ("mass@0.5", 3, "evo", 4)
+    for bad in ("devo-evo@30", "devo-evo@30:evo", "devo-evo@0:evo@3", "a@1:b@2:c@3", "@3:evo@4"):
+        with pytest.raises(argparse.ArgumentTypeError, match="CONDITION@GENERATION:OTHER@GENERATION"):
+            cli_module._compare(bad)
+
+
 def test_voxel_champions_and_first_rolling_generation():
     """Known answers: a run whose rolling members appear from generation 7 on, and whose
     champion (generation 9) shuffles; a re-evaluated run's champion is in its last generation."""
@@ -597,8 +636,10 @@ def test_voxel_runs_get_the_voxel_report_and_replay_exactly(tmp_path, capsys):
     assert cli_main(["evolve", "--schedule", "adult", "--out", str(tmp_path / "evo")] + common) == 0
     assert cli_main(["evolve", "--schedule", "linear-mass:0.25@2", "--out", str(tmp_path / "devo-evo")] + common) == 0
     assert cli_main(["report", str(tmp_path / "evo"), str(tmp_path / "devo-evo"),
-                     "--out", str(tmp_path / "report"), "--cost-matched", "devo-evo@2:evo"]) == 0
+                     "--out", str(tmp_path / "report"), "--cost-matched", "devo-evo@2:evo",
+                     "--compare", "devo-evo@1:devo-evo@2"]) == 0
     text = (tmp_path / "report" / "report.md").read_text()
+    assert "## Between generations" in text and "| devo-evo (1) |" in text and "| devo-evo (2) |" in text
     assert "end of development (gen 2)" in text and "| evo | 2 |" in text and "| devo-evo | 2 |" in text
     assert "| devo-evo (2, 10) |" in text and "| evo (2, 10) |" in text     # 3 + 7 evaluations each
     runs = pd.read_csv(tmp_path / "report" / "runs.csv").set_index("condition")
@@ -611,6 +652,9 @@ def test_voxel_runs_get_the_voxel_report_and_replay_exactly(tmp_path, capsys):
     assert cli_main(["report", str(tmp_path / "evo"), str(tmp_path / "devo-evo"), "--out", str(tmp_path / "r2"),
                      "--cost-matched", "devo-evo@4:evo", "--at", "3"]) == 2
     assert "devo-evo's runs have not reached generation 4" in capsys.readouterr().err
+    assert cli_main(["report", str(tmp_path / "evo"), str(tmp_path / "devo-evo"), "--out", str(tmp_path / "r3"),
+                     "--compare", "devo-evo@4:devo-evo@1", "--at", "3"]) == 2
+    assert "no run of 'devo-evo' has reached generation 4" in capsys.readouterr().err
     assert (tmp_path / "report" / "median_fitness.png").exists() and (tmp_path / "report" / "trajectories.svg").exists()
     # no motor noise: the film of the best member reproduces its recorded fitness
     assert cli_main(["replay", str(tmp_path / "devo-evo" / "seed_0001"), "--generation", "1",

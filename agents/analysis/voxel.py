@@ -47,6 +47,8 @@ class VoxelTables:
         higher`` (pairs where ``condition`` is ahead) and ``p`` (paired Wilcoxon) (``cost_matched.csv``).
     :ivar paired: one row per extra pair of conditions at the last generation, the same columns
         without the evaluations (``paired.csv``).
+    :ivar compared: one row per comparison of a condition at a generation with a condition (the same
+        or another) at another, the same columns (``compared.csv``).
     Every table's ``p_holm`` is Holm-adjusted over every test of the report together.
     """
 
@@ -64,6 +66,7 @@ class VoxelTables:
     classes: pd.DataFrame
     cost_matched: pd.DataFrame
     paired: pd.DataFrame
+    compared: pd.DataFrame
 
 
 def population_best_at(best: pd.DataFrame, generation: int) -> pd.DataFrame:
@@ -123,8 +126,32 @@ def paired_table(best, pairs, generation, reference=None) -> pd.DataFrame:
                         columns=COMPARED)
 
 
+def compared_table(best, comparisons) -> pd.DataFrame:
+    """Each ``(condition, generation, other, other_generation)`` of ``comparisons``: ``condition``'s
+    population best at ``generation`` against ``other``'s at ``other_generation``, paired by seed on
+    the runs that have reached both (``--compare``: e.g. devo-evo during development against itself
+    at its end, devo-evo@30:devo-evo@120)."""
+    conditions = set(best.condition)
+    reached = best.groupby(["condition", "seed"]).generation.transform("max")
+    rows = []
+    for condition, generation, other, other_generation in comparisons:
+        name = f"--compare {condition}@{generation}:{other}@{other_generation}"
+        missing = [c for c in (condition, other) if c not in conditions]
+        if missing:
+            raise ValueError(f"{name}: no runs of {missing} (conditions: {sorted(conditions)})")
+        if (condition, generation) == (other, other_generation):
+            raise ValueError(f"{name}: compares a generation with itself")
+        for c in {condition, other}:
+            if not (reached[best.condition == c] >= max(generation, other_generation)).any():
+                raise ValueError(f"{name}: no run of {c!r} has reached generation "
+                                 f"{max(generation, other_generation)}")
+        rows.append(_compared(best[reached >= max(generation, other_generation)], condition, generation, other,
+                              other_generation))
+    return pd.DataFrame(rows, columns=COMPARED)
+
+
 def voxel_tables(frame, development_end=None, reference=None, development=None, cost_matched=(),
-                 pairs=()) -> VoxelTables:
+                 pairs=(), compared=()) -> VoxelTables:
     """Every number of the voxel report, from the records ``frame`` (see :class:`VoxelTables`).
 
     :param development_end: the generation development ends (a column of the table if before the end).
@@ -133,6 +160,7 @@ def voxel_tables(frame, development_end=None, reference=None, development=None, 
         for every condition), for when each run first rolls.
     :param cost_matched: ``(condition, generation, other)`` comparisons at equal cost.
     :param pairs: more ``(condition, other)`` comparisons, at the last generation.
+    :param compared: ``(condition, generation, other, other_generation)`` comparisons.
     """
     signed = population_best(frame)
     best = clipped_at_zero(signed)                      # Kriegman's plot_main.py; the csv keeps the sign
@@ -164,15 +192,16 @@ def voxel_tables(frame, development_end=None, reference=None, development=None, 
     table = pd.DataFrame(rows)
     matched = cost_matched_table(frame, best, cost_matched)
     paired = paired_table(best, pairs, last, reference)
-    # Holm over every test of the report (the table's, the cost-matched and the paired ones): NaN, no test
-    tests = [table, matched, paired]
+    between = compared_table(best, compared)
+    # Holm over every test of the report (the table's, the cost-matched, paired and compared ones): NaN, no test
+    tests = [table, matched, paired, between]
     adjusted = holm(np.concatenate([t.p.to_numpy(float) for t in tests]))
     start = 0
     for t in tests:
         t["p_holm"] = adjusted[start:start + len(t)]
         start += len(t)
     return VoxelTables(signed, best, conditions, reference, last, development_end, moments, table,
-                       short[short < last], champions, runs, classes, matched, paired)
+                       short[short < last], champions, runs, classes, matched, paired, between)
 
 
 def voxel_champions(frame) -> pd.DataFrame:
@@ -256,6 +285,15 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
         for r in t.paired.itertuples():
             lines.append(f"| {r.condition} | {r.median:.2f} | {r.other} | {r.other_median:.2f} | "
                          f"{r.higher}/{r.pairs} | {_p_cell(r.p, r.p_holm, r.pairs)} |")
+    if len(t.compared):
+        lines += ["", "## Between generations", "",
+                  "A condition at a generation against a condition (the same, or another) at another generation, "
+                  "on the runs that have reached both: population best, median over the paired seeds; ahead: "
+                  "pairs where the first is higher; p: paired Wilcoxon signed-rank (Holm-adjusted).", "",
+                  "| condition (gen) | median | against (gen) | median | ahead | p (Holm) |", "|---|---|---|---|---|---|"]
+        for r in t.compared.itertuples():
+            lines.append(f"| {r.condition} ({r.generation}) | {r.median:.2f} | {r.other} ({r.other_generation}) | "
+                         f"{r.other_median:.2f} | {r.higher}/{r.pairs} | {_p_cell(r.p, r.p_holm, r.pairs)} |")
     runs = t.runs
     lines += ["", "## When runs discover rolling", "",
               f"A run discovers rolling at the first generation whose population best exceeds "
@@ -289,12 +327,13 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
 
 
 def voxel_report(condition_dirs, out, development_end=None, reference=None, at=None, development=None,
-                 cost_matched=(), pairs=()) -> Path:
+                 cost_matched=(), pairs=(), compared=()) -> Path:
     """The voxel experiment's figures (PNG and SVG) and ``report.md``: per condition the
     median best fitness at the end of development and at the end, with 95 % bootstrapped
     CIs, the paper's classes, paired Wilcoxon tests against ``reference`` (default: the first),
     comparisons at equal cost (``cost_matched``: ``(condition, generation, other)``) and at the
-    last generation (``pairs``: ``(condition, other)``), when each
+    last generation (``pairs``: ``(condition, other)``), between generations (``compared``:
+    ``(condition, generation, other, other_generation)``), when each
     run first rolls (``development``: condition -> its last generation of development), and
     every run's champion with its turns (``runs.csv``); ``at``: as of that generation, the runs
     that have reached it.  Holm adjusts every test of the report together.
@@ -306,7 +345,7 @@ def voxel_report(condition_dirs, out, development_end=None, reference=None, at=N
         frame = frame[reached & (frame.generation <= at)]
         if frame.empty:
             raise ValueError(f"no run has reached generation {at}")
-    tables = voxel_tables(frame, development_end, reference, development, cost_matched, pairs)
+    tables = voxel_tables(frame, development_end, reference, development, cost_matched, pairs, compared)
     figures = {"median_fitness": figure_median_fitness(tables.best, development_end=development_end),
                "trajectories": figure_trajectories(tables.best),
                "champions": figure_champions(tables.champions),
@@ -316,7 +355,8 @@ def voxel_report(condition_dirs, out, development_end=None, reference=None, at=N
     (out / "report.md").write_text(render_voxel_report(tables, figures))
     tables.signed.to_csv(out / "population_best.csv", index=False)
     tables.runs.to_csv(out / "runs.csv", index=False)
-    for name, table in (("cost_matched", tables.cost_matched), ("paired", tables.paired)):
+    for name, table in (("cost_matched", tables.cost_matched), ("paired", tables.paired),
+                        ("compared", tables.compared)):
         if len(table):
             table.to_csv(out / f"{name}.csv", index=False)
     return out / "report.md"
