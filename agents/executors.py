@@ -152,6 +152,16 @@ def cohorts(tasks, lanes: int = COHORT_LANES, workers: int = 1) -> list[list]:
     return [[(config, run_dir) for _, config, run_dir in cohort] for cohort in out]
 
 
+def _stat_key(path: Path):
+    """What tells a file's versions apart without reading it (None: no file). A checkpoint or
+    progress file is replaced whole (a new inode), so a rewrite within the clock's resolution shows too."""
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        return None
+    return st.st_mtime_ns, st.st_size, st.st_ino
+
+
 class _Progress:
     """A tqdm bar over all generations of all runs, fed by the run folders.
 
@@ -167,6 +177,7 @@ class _Progress:
         self.start = time.perf_counter()
         self.started_at = time.time()  # wall clock, to compare with file times
         self.bar = None
+        self._read = {}                # run folder -> (its files' stat, _state's answer)
         self.initial_generations = [self._state(c, d, self.started_at)[0] for c, d in tasks]
         self.initial = sum(self.initial_generations)
         if not quiet:
@@ -175,19 +186,26 @@ class _Progress:
             self.bar = tqdm(total=sum(c.generations for c, _ in tasks), initial=self.initial, unit="gen",
                             dynamic_ncols=True, desc="evolve", smoothing=0.1)
 
-    @staticmethod
-    def _state(config, run_dir, since):
-        """(generations done, best fitness so far or None, evaluations per generation or None) of a run."""
+    def _state(self, config, run_dir, since):
+        """(generations done, best fitness so far or None, evaluations per generation or None) of a run.
+
+        Read again only when one of its files has changed: parsing every run's checkpoint at each
+        poll took a quarter of a core from the workers in a 100-run voxel study."""
+        files = [Path(run_dir) / name for name in (records.CONFIG, records.CHECKPOINT, records.PROGRESS)]
+        stats = tuple(_stat_key(f) for f in files)
+        if self._read.get(run_dir, (None,))[0] == stats:
+            return self._read[run_dir][1]
         try:
             state = run_state(run_dir)
         except Exception:  # noqa: BLE001  (a folder being written: counted next time)
             return 0, None, None
-        progress_file = Path(run_dir) / records.PROGRESS
-        fresh = progress_file.exists() and progress_file.stat().st_mtime >= since
+        fresh = stats[2] is not None and stats[2][0] >= since * 1e9
         reached = state["generation"] if fresh else state["checkpointed"]
         # a run its optimiser stopped early counts as all its generations
         done = config.generations if state["stopped"] else min(reached, config.generations)
-        return done, state["best_so_far"], state["evaluations_per_generation"]
+        answer = done, state["best_so_far"], state["evaluations_per_generation"]
+        self._read[run_dir] = (stats, answer)
+        return answer
 
     def update(self, runs_done: int):
         if self.bar is None:
