@@ -178,7 +178,7 @@ class _Progress:
         self.started_at = time.time()  # wall clock, to compare with file times
         self.bar = None
         self._read = {}                # run folder -> (its files' stat, _state's answer)
-        self.initial_generations = [self._state(c, d, self.started_at)[0] for c, d in tasks]
+        self.initial_generations = [self._state(c, d)[0] for c, d in tasks]
         self.initial = sum(self.initial_generations)
         if not quiet:
             from tqdm.auto import tqdm
@@ -186,11 +186,11 @@ class _Progress:
             self.bar = tqdm(total=sum(c.generations for c, _ in tasks), initial=self.initial, unit="gen",
                             dynamic_ncols=True, desc="evolve", smoothing=0.1)
 
-    def _state(self, config, run_dir, since):
+    def _state(self, config, run_dir):
         """(generations done, best fitness so far or None, evaluations per generation or None) of a run.
 
-        Read again only when one of its files has changed: parsing every run's checkpoint at each
-        poll took a quarter of a core from the workers in a 100-run voxel study."""
+        Read again only when one of its files has changed: parsing a run's checkpoint costs about a
+        millisecond, and the bar polls every run twice a second, on the workers' cores."""
         files = [Path(run_dir) / name for name in (records.CONFIG, records.CHECKPOINT, records.PROGRESS)]
         stats = tuple(_stat_key(f) for f in files)
         if self._read.get(run_dir, (None,))[0] == stats:
@@ -199,7 +199,7 @@ class _Progress:
             state = run_state(run_dir)
         except Exception:  # noqa: BLE001  (a folder being written: counted next time)
             return 0, None, None
-        fresh = stats[2] is not None and stats[2][0] >= since * 1e9
+        fresh = stats[2] is not None and stats[2][0] >= self.started_at * 1e9
         reached = state["generation"] if fresh else state["checkpointed"]
         # a run its optimiser stopped early counts as all its generations
         done = config.generations if state["stopped"] else min(reached, config.generations)
@@ -212,7 +212,7 @@ class _Progress:
             return
         done, best, evaluations = 0, [], 0
         for (config, run_dir), initial in zip(self.tasks, self.initial_generations):
-            generations, fitness, per_generation = self._state(config, run_dir, self.started_at)
+            generations, fitness, per_generation = self._state(config, run_dir)
             done += generations
             if fitness is not None:
                 best.append(fitness)

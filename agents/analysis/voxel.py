@@ -141,12 +141,11 @@ def compared_table(best, comparisons) -> pd.DataFrame:
             raise ValueError(f"{name}: no runs of {missing} (conditions: {sorted(conditions)})")
         if (condition, generation) == (other, other_generation):
             raise ValueError(f"{name}: compares a generation with itself")
+        latest = max(generation, other_generation)
         for c in {condition, other}:
-            if not (reached[best.condition == c] >= max(generation, other_generation)).any():
-                raise ValueError(f"{name}: no run of {c!r} has reached generation "
-                                 f"{max(generation, other_generation)}")
-        rows.append(_compared(best[reached >= max(generation, other_generation)], condition, generation, other,
-                              other_generation))
+            if not (reached[best.condition == c] >= latest).any():
+                raise ValueError(f"{name}: no run of {c!r} has reached generation {latest}")
+        rows.append(_compared(best[reached >= latest], condition, generation, other, other_generation))
     return pd.DataFrame(rows, columns=COMPARED)
 
 
