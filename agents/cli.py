@@ -55,22 +55,28 @@ def _pair(text):
     return condition, reference
 
 
+def _at_generation(text):
+    """(CONDITION, GENERATION) of CONDITION@GENERATION (a positive generation), or None."""
+    condition, at, generation = text.rpartition("@")
+    return (condition, int(generation)) if condition and at and generation.isdigit() and int(generation) >= 1 \
+        else None
+
+
 def _cost_matched(text):
     """CONDITION@GENERATION:OTHER, e.g. devo-evo@200:evo-devo."""
     head, sep, other = text.partition(":")
-    condition, at, generation = head.rpartition("@")[0], "@" in head, head.rpartition("@")[2]
-    if not sep or not at or not condition or not other or not generation.isdigit() or int(generation) < 1:
+    parsed = _at_generation(head)
+    if not sep or not other or parsed is None:
         raise argparse.ArgumentTypeError(f"expected CONDITION@GENERATION:OTHER, e.g. devo-evo@200:evo-devo, "
                                          f"got {text!r}")
-    return condition, int(generation), other
+    return *parsed, other
 
 
 def _compare(text):
     """CONDITION@GENERATION:OTHER@GENERATION, e.g. devo-evo@30:devo-evo@120."""
     sides = text.split(":")
-    parsed = [(name, int(g)) for name, at, g in (side.rpartition("@") for side in sides)
-              if name and at and g.isdigit() and int(g) >= 1] if len(sides) == 2 else []
-    if len(parsed) != 2:
+    parsed = [_at_generation(side) for side in sides] if len(sides) == 2 else [None]
+    if None in parsed:
         raise argparse.ArgumentTypeError(f"expected CONDITION@GENERATION:OTHER@GENERATION, e.g. "
                                          f"devo-evo@30:devo-evo@120, got {text!r}")
     (condition, generation), (other, other_generation) = parsed

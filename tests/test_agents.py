@@ -773,8 +773,8 @@ def test_progress_rate_uses_what_the_optimizer_says_a_generation_costs(tmp_path,
     progress(6, written_at=1004.0)        # 4 generations of 7 evaluations in 4 s
     bar.update(0)
     assert bar.bar.n == 6 and bar.bar.postfix.endswith("best so far 1.5, 7 evals/s")
-    # a run folder is read again only when one of its files has changed (each poll read every run's
-    # checkpoint: a quarter of a core in a 100-run study)
+    # a run folder is read again only when one of its files has changed (parsing a checkpoint costs about
+    # a millisecond, and the bar polls every run twice a second)
     reads = []
     monkeypatch.setattr(executors, "run_state", lambda d: reads.append(d) or run_state(d))
     monkeypatch.setattr(executors.time, "perf_counter", lambda: 105.0)

@@ -109,15 +109,20 @@ def cost_matched_table(frame, best, comparisons) -> pd.DataFrame:
                                        "other_evaluations", "pairs", "median", "other_median", "higher", "p"])
 
 
+def _require_runs(best, conditions, what: str) -> None:
+    """A ValueError naming ``what`` if any of ``conditions`` has no runs in ``best``."""
+    present = set(best.condition)
+    missing = [c for c in conditions if c not in present]
+    if missing:
+        raise ValueError(f"{what}: no runs of {missing} (conditions: {sorted(present)})")
+
+
 def paired_table(best, pairs, generation, reference=None) -> pd.DataFrame:
     """Each ``(condition, other)`` of ``pairs`` at one ``generation``, paired by seed on the runs
     that have reached it (``--pair``: e.g. devo-evo with 15 survivors against evo-devo with 15).
     A pair with ``reference`` is refused: the report tests every condition against it already."""
-    conditions = set(best.condition)
     for pair in pairs:
-        missing = [c for c in pair if c not in conditions]
-        if missing:
-            raise ValueError(f"--pair {':'.join(pair)}: no runs of {missing} (conditions: {sorted(conditions)})")
+        _require_runs(best, pair, f"--pair {':'.join(pair)}")
         if reference in pair:
             raise ValueError(f"--pair {':'.join(pair)}: the report tests every condition against {reference!r} "
                              f"already")
@@ -131,14 +136,11 @@ def compared_table(best, comparisons) -> pd.DataFrame:
     population best at ``generation`` against ``other``'s at ``other_generation``, paired by seed on
     the runs that have reached both (``--compare``: e.g. devo-evo during development against itself
     at its end, devo-evo@30:devo-evo@120)."""
-    conditions = set(best.condition)
     reached = best.groupby(["condition", "seed"]).generation.transform("max")
     rows = []
     for condition, generation, other, other_generation in comparisons:
         name = f"--compare {condition}@{generation}:{other}@{other_generation}"
-        missing = [c for c in (condition, other) if c not in conditions]
-        if missing:
-            raise ValueError(f"{name}: no runs of {missing} (conditions: {sorted(conditions)})")
+        _require_runs(best, (condition, other), name)
         if (condition, generation) == (other, other_generation):
             raise ValueError(f"{name}: compares a generation with itself")
         latest = max(generation, other_generation)
