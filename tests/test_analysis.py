@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 from agents import analysis
 from agents import cli as cli_module
@@ -150,6 +151,29 @@ def test_paired_rolling_is_the_exact_mcnemar_test():
     assert (t["n"], t["reference"], t["other"], t["only_other"], t["only_reference"]) == (10, 1, 9, 8, 0)
     assert t["mcnemar_p"] == pytest.approx(2 / 2 ** 8)
     assert analysis.paired_rolling(table, "a", "a")["mcnemar_p"] == 1.0      # no discordant pair
+
+
+def test_pairs_needed_for_the_signed_rank_test():
+    """Noether's (1987) N on known answers, and the power it gives, simulated: at least the 80 %
+    asked for, for a shift and for a mixture of classes (a third of the pairs far apart)."""
+    z2 = (stats.norm.ppf(0.995) + stats.norm.ppf(0.8)) ** 2
+    # [1, 1, 1, -1]: of the 6 pair sums 3 are positive and 3 are 0 (counted 1/2): p' = 0.75
+    out = analysis.signed_rank_pairs_needed([1.0, 1.0, 1.0, -1.0])
+    assert out["walsh"] == 0.75 and out["pairs_needed"] == np.ceil(z2 / (3 * 0.25 ** 2)) == 63
+    assert analysis.signed_rank_pairs_needed([-2.0, -1.0, -3.0])["walsh"] == 0.0      # symmetric: N as for 1
+    assert analysis.signed_rank_pairs_needed([0.0, 0.0])["pairs_needed"] == np.inf
+    assert np.isnan(analysis.signed_rank_pairs_needed([1.0])["pairs_needed"])
+    with pytest.raises(ValueError, match="power"):
+        analysis.signed_rank_pairs_needed([1.0, 2.0], power=1.0)
+    rng = np.random.default_rng(0)
+    shift = lambda shape: rng.normal(0.8, 1.0, shape)
+    classes = lambda shape: np.where(rng.random(shape) < 0.3, rng.normal(40.0, 10.0, shape), rng.normal(0, 1, shape))
+    for draw, walsh in ((shift, stats.norm.cdf(0.8 * np.sqrt(2))), (classes, None)):
+        out = analysis.signed_rank_pairs_needed(draw(2000))
+        if walsh is not None:
+            assert out["walsh"] == pytest.approx(walsh, abs=0.01)
+        power = (stats.wilcoxon(draw((1000, int(out["pairs_needed"]))), axis=1).pvalue < 0.01).mean()
+        assert 0.8 <= power < 0.97
 
 
 def test_confidence_intervals():
@@ -590,6 +614,12 @@ def test_comparisons_between_generations_on_known_answers(tmp_path, monkeypatch)
     text = analysis.voxel_report(["a", "b"], tmp_path, compared=[("a", 10, "a", 5), ("a", 5, "b", 10)]).read_text()
     assert "## Between generations" in text and "| a (10) | 23.50 | a (5) | 13.50 | 6/6 | 0.0312 (0.0938) |" in text
     assert pd.read_csv(tmp_path / "compared.csv").other_generation.tolist() == [5, 10]
+    # every test in one table: all 6 pairs ahead, so P(d + d' > 0) = 1 and Noether's N = 3.4175^2 / 0.75 -> 16
+    assert "The 3 tests above, Holm-adjusted together" in text
+    assert "| a (gen 10) against a (gen 5) | 6 | 0.0312 (0.0938) | 1.00 | 16 |" in text
+    tests = pd.read_csv(tmp_path / "tests.csv")
+    assert tests.test.tolist()[0] == "b against a, end (gen 20)" and len(tests) == 3
+    assert tests.pairs_needed.tolist() == [16.0, 16.0, 16.0]
     # the command line's form, and its errors
     assert cli_module._compare("devo-evo@30:devo-evo@120") == ("devo-evo", 30, "devo-evo", 120)
     assert cli_module._compare("mass@0.5@3:evo@4") == ("mass@0.5", 3, "evo", 4)

@@ -30,7 +30,7 @@ from agents.analysis.measures import (
 from agents.analysis.paper import PaperTables, as_of, paper_tables, render_report, report
 from agents.analysis.statistics import (
     ALPHA, bootstrap_ci, bootstrap_mean_band, bootstrap_median_ci, mean_with_ci, paired_by_seed, paired_rolling,
-    holm, paired_test, paired_values, pca, stars, tost_paired,
+    holm, paired_test, paired_values, pca, signed_rank_pairs_needed, stars, tost_paired,
 )
 from agents.analysis.voxel import (
     VoxelTables, population_best_at, render_voxel_report, voxel_report, voxel_tables,
@@ -46,5 +46,5 @@ __all__ = [
     "genealogy_fitness_correlation", "genealogy_summary", "holm", "lineage_table", "mean_final_fitness_curve",
     "mean_with_ci", "paired_by_seed", "paired_rolling", "paired_test", "paired_values", "paper_tables",
     "PaperTables", "pca", "plot_fitness", "population_best", "population_best_at", "render_report",
-    "render_voxel_report", "report", "rolling_mean", "save_figure", "stars", "tost_paired", "voxel_report", "voxel_tables", "VoxelTables",
+    "render_voxel_report", "report", "rolling_mean", "save_figure", "signed_rank_pairs_needed", "stars", "tost_paired", "voxel_report", "voxel_tables", "VoxelTables",
 ]

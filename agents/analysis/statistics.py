@@ -96,6 +96,31 @@ def paired_test(a, b) -> dict:
     return out
 
 
+def signed_rank_pairs_needed(differences, alpha: float = ALPHA, power: float = 0.8) -> dict:
+    """How many pairs the two-sided Wilcoxon signed-rank test at ``alpha`` needs to reach ``power``
+    against the effect seen in the paired ``differences``: Noether's (1987) distribution-free
+    N = (z(1 - alpha/2) + z(power))^2 / (3 (p' - 1/2)^2), where p' = P(D + D' > 0) for two
+    independent differences, estimated over the distinct pairs i < j of those given (a sum of 0
+    counts 1/2).  It errs large (simulated power at its N is above ``power`` for shifts and for
+    mixtures of classes alike), and its effect is the one seen: a size for the next study, not a
+    result of this one.
+
+    :returns: ``walsh``: the estimate of p'; ``pairs_needed``: N, rounded up (inf when p' = 1/2,
+        NaN with fewer than 2 differences).
+    """
+    d = np.asarray(differences, float)
+    if not (0 < alpha < 1 and 0 < power < 1):
+        raise ValueError(f"need 0 < alpha < 1 and 0 < power < 1, got {alpha}, {power}")
+    if len(d) < 2:
+        return {"walsh": float("nan"), "pairs_needed": float("nan")}
+    i, j = np.triu_indices(len(d), k=1)
+    sums = d[i] + d[j]
+    walsh = float(((sums > 0) + 0.5 * (sums == 0)).mean())
+    z = stats.norm.ppf(1 - alpha / 2) + stats.norm.ppf(power)
+    needed = float(np.ceil(z ** 2 / (3 * (walsh - 0.5) ** 2))) if walsh != 0.5 else float("inf")
+    return {"walsh": walsh, "pairs_needed": needed}
+
+
 def paired_values(table: pd.DataFrame, reference: str, other: str, column: str = "final"):
     """The package's one seed pairing: ``column``'s values of ``reference`` and of ``other`` on
     their common seeds, as two arrays in the order of ``reference``'s rows (``table``: columns

@@ -18,11 +18,13 @@ from agents.analysis.figures import (save_figure, figure_champions, figure_disco
 from agents.analysis.measures import (BEHAVIOURS, HIGH_ROLLING_BODY_LENGTHS, ROLLING_BODY_LENGTHS, _conditions,
                                       clipped_at_zero, cost_matched_generation, cumulative_evaluations,
                                       population_best, reevaluated, rolling_discovery)
-from agents.analysis.statistics import bootstrap_median_ci, holm, paired_by_seed, paired_test
+from agents.analysis.statistics import (ALPHA, bootstrap_median_ci, holm, paired_test, paired_values,
+                                        signed_rank_pairs_needed)
 from agents.records import load_records
 
 VOXEL_FIGURES = ("median_fitness", "trajectories", "champions", "discovery")
 ROLLING_TURNS = 2.0         # a gait that turns the body over at least twice rolls (the env's ``rolled``)
+POWER = 0.8                 # the power the report's pairs-needed column is for (at the paper's ALPHA)
 
 
 @dataclass
@@ -49,6 +51,10 @@ class VoxelTables:
         without the evaluations (``paired.csv``).
     :ivar compared: one row per comparison of a condition at a generation with a condition (the same
         or another) at another, the same columns (``compared.csv``).
+    :ivar tests: every test of the report, one row each (``tests.csv``): ``test`` (what it compares),
+        ``pairs``, ``p``, ``p_holm``, ``walsh`` and ``pairs_needed`` (:func:`signed_rank_pairs_needed`
+        of its differences: the pairs that would give it :data:`POWER` at ``ALPHA`` against the effect
+        seen). Every test table has the last two columns too.
     Every table's ``p_holm`` is Holm-adjusted over every test of the report together.
     """
 
@@ -67,6 +73,7 @@ class VoxelTables:
     cost_matched: pd.DataFrame
     paired: pd.DataFrame
     compared: pd.DataFrame
+    tests: pd.DataFrame
 
 
 def population_best_at(best: pd.DataFrame, generation: int) -> pd.DataFrame:
@@ -85,14 +92,16 @@ def _compared(best, condition, generation, other, other_generation) -> dict:
     mine = a[a.condition == condition].set_index("seed").best
     theirs = b[b.condition == other].set_index("seed").best
     seeds = mine.index.intersection(theirs.index)
-    test = paired_test(theirs.loc[seeds].to_numpy(), mine.loc[seeds].to_numpy())
+    a, b = theirs.loc[seeds].to_numpy(), mine.loc[seeds].to_numpy()
+    test = paired_test(a, b)
     return {"condition": condition, "generation": int(generation), "other": other,
             "other_generation": int(other_generation), "pairs": len(seeds),
             "median": float(mine.loc[seeds].median()), "other_median": float(theirs.loc[seeds].median()),
-            "higher": test["higher"], "p": test["wilcoxon_p"]}
+            "higher": test["higher"], "p": test["wilcoxon_p"], **signed_rank_pairs_needed(b - a, ALPHA, POWER)}
 
 
-COMPARED = ["condition", "generation", "other", "other_generation", "pairs", "median", "other_median", "higher", "p"]
+COMPARED = ["condition", "generation", "other", "other_generation", "pairs", "median", "other_median", "higher", "p",
+            "walsh", "pairs_needed"]
 
 
 def cost_matched_table(frame, best, comparisons) -> pd.DataFrame:
@@ -106,7 +115,8 @@ def cost_matched_table(frame, best, comparisons) -> pd.DataFrame:
         rows.append({**_compared(best, condition, generation, other, other_generation),
                      "evaluations": cost, "other_evaluations": other_cost})
     return pd.DataFrame(rows, columns=["condition", "generation", "evaluations", "other", "other_generation",
-                                       "other_evaluations", "pairs", "median", "other_median", "higher", "p"])
+                                       "other_evaluations", "pairs", "median", "other_median", "higher", "p",
+                                       "walsh", "pairs_needed"])
 
 
 def _require_runs(best, conditions, what: str) -> None:
@@ -178,10 +188,12 @@ def voxel_tables(frame, development_end=None, reference=None, development=None, 
         for c in conditions:
             median, (low, high) = bootstrap_median_ci(values[values.condition == c].best.to_numpy())
             runs = int((values.condition == c).sum())
-            test = paired_by_seed(values, reference, c, column="best") if c != reference else \
-                {"n": runs, "wilcoxon_p": float("nan")}
+            a, b = paired_values(values, reference, c, column="best")
+            test = paired_test(a, b) if c != reference else {"n": runs, "wilcoxon_p": float("nan")}
+            need = signed_rank_pairs_needed(b - a, ALPHA, POWER) if c != reference else \
+                {"walsh": float("nan"), "pairs_needed": float("nan")}
             rows.append({"condition": c, "moment": name, "generation": g, "runs": runs, "median": median,
-                         "low": low, "high": high, "pairs": test["n"], "p": test["wilcoxon_p"]})
+                         "low": low, "high": high, "pairs": test["n"], "p": test["wilcoxon_p"], **need})
     short = best.groupby(["condition", "seed"]).generation.max()
     champions = voxel_champions(frame)
     discovery = rolling_discovery(best, development if development is not None else development_end)
@@ -202,7 +214,21 @@ def voxel_tables(frame, development_end=None, reference=None, development=None, 
         t["p_holm"] = adjusted[start:start + len(t)]
         start += len(t)
     return VoxelTables(signed, best, conditions, reference, last, development_end, moments, table,
-                       short[short < last], champions, runs, classes, matched, paired, between)
+                       short[short < last], champions, runs, classes, matched, paired, between,
+                       every_test(table, matched, paired, between, reference))
+
+
+def every_test(table, matched, paired, between, reference) -> pd.DataFrame:
+    """The report's tests in one table, those made (a p) only, in the order of the report."""
+    named = [(table, lambda r: f"{r.condition} against {reference}, {r.moment} (gen {r.generation})"),
+             (matched, lambda r: f"{r.condition} (gen {r.generation}) against {r.other} (gen {r.other_generation}), "
+                                 f"at equal cost"),
+             (paired, lambda r: f"{r.condition} against {r.other} (gen {r.generation})"),
+             (between, lambda r: f"{r.condition} (gen {r.generation}) against {r.other} (gen {r.other_generation})")]
+    rows = [{"test": name(r), "pairs": int(r.pairs), "p": r.p, "p_holm": r.p_holm, "walsh": r.walsh,
+             "pairs_needed": r.pairs_needed}
+            for t, name in named for r in t.itertuples() if np.isfinite(r.p)]
+    return pd.DataFrame(rows, columns=["test", "pairs", "p", "p_holm", "walsh", "pairs_needed"])
 
 
 def voxel_champions(frame) -> pd.DataFrame:
@@ -320,6 +346,18 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
         lines.append(f"| {c} | {len(g)} | {g.fitness.median():.2f} [{g.fitness.min():.2f}, {g.fitness.max():.2f}] | "
                      f"{int(g.rolls.sum())}/{len(g)} | {int(g.first_rolled.notna().sum())}/{len(g)} | "
                      f"{_median_generation(g.first_rolled)} |")
+    if len(t.tests):
+        lines += ["", "## Every test", "",
+                  f"The {len(t.tests)} tests above, Holm-adjusted together (p in brackets). P(d + d' > 0): of two "
+                  f"seeds' differences (the first minus the second), the chance their sum is positive; 1/2 is no "
+                  f"effect. Pairs needed: how many the two-sided Wilcoxon signed-rank test needs for "
+                  f"{POWER * 100:.0f} % power at {ALPHA:g} (before any adjustment for the other tests) against the effect "
+                  f"seen here (Noether 1987, which errs large): a size for another study, estimated from this "
+                  f"one's data, not a result (`tests.csv`).", "",
+                  "| test | pairs | p (Holm) | P(d + d' > 0) | pairs needed |", "|---|---|---|---|---|"]
+        for r in t.tests.itertuples():
+            needed = f"{r.pairs_needed:.0f}" if np.isfinite(r.pairs_needed) else "—"
+            lines.append(f"| {r.test} | {r.pairs} | {_p_cell(r.p, r.p_holm, r.pairs)} | {r.walsh:.2f} | {needed} |")
     if len(t.short):
         lines += ["", f"Runs that stopped before generation {t.last} (their last generation counts): "
                   + ", ".join(f"{c} seed {s} at {g}" for (c, s), g in t.short.items()) + "."]
@@ -357,7 +395,7 @@ def voxel_report(condition_dirs, out, development_end=None, reference=None, at=N
     tables.signed.to_csv(out / "population_best.csv", index=False)
     tables.runs.to_csv(out / "runs.csv", index=False)
     for name, table in (("cost_matched", tables.cost_matched), ("paired", tables.paired),
-                        ("compared", tables.compared)):
+                        ("compared", tables.compared), ("tests", tables.tests)):
         if len(table):
             table.to_csv(out / f"{name}.csv", index=False)
     return out / "report.md"
