@@ -92,12 +92,12 @@ def _compared(best, condition, generation, other, other_generation) -> dict:
     mine = a[a.condition == condition].set_index("seed").best
     theirs = b[b.condition == other].set_index("seed").best
     seeds = mine.index.intersection(theirs.index)
-    a, b = theirs.loc[seeds].to_numpy(), mine.loc[seeds].to_numpy()
-    test = paired_test(a, b)
+    x, y = theirs.loc[seeds].to_numpy(), mine.loc[seeds].to_numpy()
+    test = paired_test(x, y)
     return {"condition": condition, "generation": int(generation), "other": other,
             "other_generation": int(other_generation), "pairs": len(seeds),
             "median": float(mine.loc[seeds].median()), "other_median": float(theirs.loc[seeds].median()),
-            "higher": test["higher"], "p": test["wilcoxon_p"], **signed_rank_pairs_needed(b - a, ALPHA, POWER)}
+            "higher": test["higher"], "p": test["wilcoxon_p"], **signed_rank_pairs_needed(y - x, ALPHA, POWER)}
 
 
 COMPARED = ["condition", "generation", "other", "other_generation", "pairs", "median", "other_median", "higher", "p",
@@ -356,8 +356,9 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
                   f"one's data, not a result (`tests.csv`).", "",
                   "| test | pairs | p (Holm) | P(d + d' > 0) | pairs needed |", "|---|---|---|---|---|"]
         for r in t.tests.itertuples():
-            needed = f"{r.pairs_needed:.0f}" if np.isfinite(r.pairs_needed) else "—"
-            lines.append(f"| {r.test} | {r.pairs} | {_p_cell(r.p, r.p_holm, r.pairs)} | {r.walsh:.2f} | {needed} |")
+            walsh = f"{r.walsh:.2f}" if np.isfinite(r.walsh) else "—"       # NaN: a single pair
+            needed = "—" if np.isnan(r.pairs_needed) else "∞" if np.isinf(r.pairs_needed) else f"{r.pairs_needed:.0f}"
+            lines.append(f"| {r.test} | {r.pairs} | {_p_cell(r.p, r.p_holm, r.pairs)} | {walsh} | {needed} |")
     if len(t.short):
         lines += ["", f"Runs that stopped before generation {t.last} (their last generation counts): "
                   + ", ".join(f"{c} seed {s} at {g}" for (c, s), g in t.short.items()) + "."]
