@@ -518,7 +518,15 @@ def test_voxel_report(tmp_path, monkeypatch):
     assert "0.0312" in text or "0.031" in text                 # 6 paired seeds, all higher: exact p = 1/32
     assert "| 6 / 0 / 0 |" in text and "| 0 / 6 / 0 |" in text  # evo shuffles (24-29), devo-evo rolls low (44-49)
     # devo-evo's best first exceeds 30 at generation 28 - seed (22-27), after development (20)
-    assert "| devo-evo | 6 | 0 | 6 | 0 | 0 | 6/6 | 24.5 |" in text and "| evo | 6 | 0 | 0 | 6 | 0 | 0/6 | — |" in text
+    # (the median discovery among the runs that discover, with its bootstrapped CI: the paper's mass figure)
+    median, (low, high) = analysis.bootstrap_median_ci(np.array([27, 26, 25, 24, 23, 22]))
+    assert median == 24.5 and low < median < high
+    assert f"| devo-evo | 6 | 0 | 6 | 0 | 0 | 6/6 | 24.5 [{low:g}, {high:g}] |" in text
+    assert "| evo | 6 | 0 | 0 | 6 | 0 | 0/6 | — |" in text
+    runs_table = analysis.measures.rolling_discovery(analysis.population_best(frame), 20)
+    when = analysis.figures.figure_discovery(runs_table).axes[1]
+    (bar,) = [c for c in when.containers]                              # devo-evo's only: evo never rolls
+    assert bar.lines[0].get_xdata()[0] == 24.5 and when.get_xscale() == "log"
     for name in ("champions", "discovery"):
         assert (tmp_path / f"{name}.png").stat().st_size > 5_000
     runs = pd.read_csv(tmp_path / "runs.csv")

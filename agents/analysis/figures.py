@@ -417,11 +417,13 @@ def figure_trajectories(best, unit: str = "body lengths"):
 def figure_discovery(runs):
     """When the runs discover rolling (a :func:`~agents.analysis.measures.rolling_discovery`
     table): per condition, the runs whose best first rolls during development, after it (or in
-    a condition that does not develop), or never, and how many of them roll at the end
-    (Kriegman et al.'s starting-mass figure)."""
+    a condition that does not develop), or never, and how many of them roll at the end; beside
+    it, the median generation of discovery among the runs that discover, with its 95 %
+    bootstrapped CI (20 000 resamples) (the paper's starting-mass figure)."""
     plt = _plt()
     conditions = list(dict.fromkeys(runs.condition))
-    fig, ax = plt.subplots(figsize=(6.4, 0.8 + 0.55 * len(conditions)))
+    fig, (ax, when) = plt.subplots(1, 2, sharey=True, figsize=(9.6, 0.8 + 0.55 * len(conditions)),
+                                   gridspec_kw={"width_ratios": (3, 2)})
     parts = (("development", "C2", "during development"), ("after", "C4", "after it, or without development"),
              ("never", "0.8", "never"))
     for k, condition in enumerate(conditions):
@@ -434,11 +436,22 @@ def figure_discovery(runs):
                 ax.text(left + n / 2, k, str(n), ha="center", va="center", fontsize=8)
             left += n
         ax.text(left + 0.2, k, f"{int(g.rolls_at_end.sum())}/{len(g)} roll at the end", va="center", fontsize=8)
+        found = g.discovered.dropna().to_numpy()
+        if len(found) > 1:
+            median, (low, high) = bootstrap_median_ci(found)
+            when.errorbar(median, k, xerr=[[median - low], [high - median]], fmt="o", color="k", capsize=3)
+            when.text(median, k - 0.3, f"{median:g} [{low:g}, {high:g}] of {len(found)}", ha="center", fontsize=7)
+        elif len(found):                                    # one run: no interval
+            when.plot(found, [k], "o", color="k")
+            when.text(found[0], k - 0.3, f"{found[0]:g}, one run", ha="center", fontsize=7)
     ax.set_yticks(range(len(conditions)), conditions)
     ax.invert_yaxis()
     ax.set_xlabel(f"runs: first generation whose best rolls (> {ROLLING_BODY_LENGTHS:g} body lengths)")
     ax.set_xlim(0, max(runs.groupby("condition").size().max() * 1.45, 1))
     ax.legend(fontsize=8, frameon=False, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=3)
+    when.set_xscale("log")
+    when.set_xlim(0.8, max(float(runs.last_generation.max()), 10.0) * 1.25)
+    when.set_xlabel("discovery generation: median [95 % CI]")
     fig.tight_layout()
     return fig
 

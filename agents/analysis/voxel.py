@@ -254,10 +254,16 @@ def voxel_champions(frame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _median_generation(generations: pd.Series) -> str:
-    """The median of the generations given (NaN: none), or a dash if there are none."""
-    present = generations.dropna()
-    return f"{present.median():g}" if len(present) else "—"
+def _median_generation(generations: pd.Series, ci: bool = False) -> str:
+    """The median of the generations given (NaN: none), or a dash if there are none; with ``ci``,
+    and two or more, its 95 % percentile-bootstrap CI (20 000 resamples) in brackets."""
+    present = generations.dropna().to_numpy()
+    if not len(present):
+        return "—"
+    if not ci or len(present) < 2:
+        return f"{np.median(present):g}"
+    median, (low, high) = bootstrap_median_ci(present)
+    return f"{median:g} [{low:g}, {high:g}]"
 
 
 def _p_cell(p, p_holm, pairs=2) -> str:
@@ -325,15 +331,16 @@ def render_voxel_report(tables: VoxelTables, figures=VOXEL_FIGURES) -> str:
     lines += ["", "## When runs discover rolling", "",
               f"A run discovers rolling at the first generation whose population best exceeds "
               f"{ROLLING_BODY_LENGTHS:g} body lengths: during its condition's development, after it (or in a "
-              f"condition that does not develop), or never; lost: discovered, not rolling at the end (`runs.csv` "
-              f"has every run).", "",
+              f"condition that does not develop), or never; lost: discovered, not rolling at the end; discovery: "
+              f"among the runs that discover, with its 95 % percentile-bootstrap CI (20 000 resamples), as the "
+              f"paper's starting-mass figure (`runs.csv` has every run).", "",
               "| condition | runs | during development | after it, or without development | never | lost | "
-              "rolling at the end | discovery: median generation |", "|---|---|---|---|---|---|---|---|"]
+              "rolling at the end | discovery: median generation [95 % CI] |", "|---|---|---|---|---|---|---|---|"]
     for c in t.conditions:
         g = runs[runs.condition == c]
         n = {where: int((g.discovered_in == where).sum()) for where in ("development", "after", "never")}
         lines.append(f"| {c} | {len(g)} | {n['development']} | {n['after']} | {n['never']} | {int(g.lost.sum())} | "
-                     f"{int(g.rolls_at_end.sum())}/{len(g)} | {_median_generation(g.discovered)} |")
+                     f"{int(g.rolls_at_end.sum())}/{len(g)} | {_median_generation(g.discovered, ci=True)} |")
     ch = t.champions
     lines += ["", "## Champions and rolling", "",
               f"Each run's champion (its fittest evaluation): distance in body lengths and turns of the body "
