@@ -46,5 +46,6 @@ __all__ = [
     "genealogy_fitness_correlation", "genealogy_summary", "holm", "lineage_table", "mean_final_fitness_curve",
     "mean_with_ci", "paired_by_seed", "paired_rolling", "paired_test", "paired_values", "paper_tables",
     "PaperTables", "pca", "plot_fitness", "population_best", "population_best_at", "render_report",
-    "render_voxel_report", "report", "rolling_mean", "save_figure", "signed_rank_pairs_needed", "stars", "tost_paired", "voxel_report", "voxel_tables", "VoxelTables",
+    "render_voxel_report", "report", "rolling_mean", "save_figure", "signed_rank_pairs_needed", "stars",
+    "tost_paired", "voxel_report", "voxel_tables", "VoxelTables",
 ]

@@ -188,10 +188,12 @@ def voxel_tables(frame, development_end=None, reference=None, development=None, 
         for c in conditions:
             median, (low, high) = bootstrap_median_ci(values[values.condition == c].best.to_numpy())
             runs = int((values.condition == c).sum())
-            a, b = paired_values(values, reference, c, column="best")
-            test = paired_test(a, b) if c != reference else {"n": runs, "wilcoxon_p": float("nan")}
-            need = signed_rank_pairs_needed(b - a, ALPHA, POWER) if c != reference else \
-                {"walsh": float("nan"), "pairs_needed": float("nan")}
+            if c == reference:                          # no test against itself
+                test, need = {"n": runs, "wilcoxon_p": float("nan")}, {"walsh": float("nan"),
+                                                                        "pairs_needed": float("nan")}
+            else:
+                a, b = paired_values(values, reference, c, column="best")
+                test, need = paired_test(a, b), signed_rank_pairs_needed(b - a, ALPHA, POWER)
             rows.append({"condition": c, "moment": name, "generation": g, "runs": runs, "median": median,
                          "low": low, "high": high, "pairs": test["n"], "p": test["wilcoxon_p"], **need})
     short = best.groupby(["condition", "seed"]).generation.max()
