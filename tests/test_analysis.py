@@ -723,7 +723,7 @@ def test_the_3d_population_file_shares_the_main_files_seeds_and_folder(tmp_path)
         assert config.optimizer_kwargs == {**twin.optimizer_kwargs, "population": survivors}
 
 
-def test_the_3d_experiment_file_runs_end_to_end(tmp_path):
+def test_the_3d_experiment_file_runs_end_to_end(tmp_path, capsys):
     """examples/voxel_paper.toml (issue 27) as a user runs it, shrunk to 1 seed x 3 generations of
     3 survivors and 2 generations of development: evolve, then the report at equal cost."""
     import re
@@ -755,6 +755,33 @@ def test_the_3d_experiment_file_runs_end_to_end(tmp_path):
     assert "## Pairs at generation 3" in report and "| devo-evo-0.1 |" in report.split("## Pairs")[1]
     for condition in ("evo", "evo-devo", "devo-evo-0.1", "devo-evo-0.5"):
         assert f"| {condition} | 1 |" in report
+    # examples/development_rate.py on the developing runs: the earlier evaluations reproduce
+    development_rate = _example_module("development_rate")
+    development_rate.main([str(tmp_path / "runs" / "devo-evo"), "--per-band", "2"])
+    out = capsys.readouterr().out
+    assert "3 re-evaluations in development over 1 runs" in out and "bit for bit" in out
+    assert "our step 0.75000-0.75000" in out and "0-10    2     3     1" in out
+
+
+def _example_module(name):
+    """examples/<name>.py, imported from its file (examples are not a package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).parents[1] / "examples" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_development_rate_pairs_each_reevaluation_with_the_generation_before():
+    """examples/development_rate.py: a survivor re-evaluated at a heavier mass is paired with its
+    fitness the generation before; one carried at the same mass, or new, is not."""
+    frame = pd.DataFrame({"seed": [1, 1, 1, 1, 1, 1, 2, 2], "generation": [1, 1, 2, 2, 3, 3, 1, 2],
+                          "member": [7, 8, 7, 9, 7, 9, 7, 7], "fitness": [1.0, 2.0, 1.5, 3.0, 1.5, 3.0, 4.0, 2.0],
+                          "mass": [0.25, 0.25, 0.5, 0.5, 0.5, 0.5, 0.25, 0.5]})
+    pairs = _example_module("development_rate").reevaluations(frame)
+    assert pairs[["seed", "generation", "member", "fitness_before", "fitness", "mass_before"]].values.tolist() == [
+        [1, 2, 7, 1.0, 1.5, 0.25], [2, 2, 7, 4.0, 2.0, 0.25]]
 
 
 def test_obrien_fleming_boundaries_are_the_published_ones():
@@ -777,12 +804,7 @@ def test_obrien_fleming_boundaries_are_the_published_ones():
 
 def _headline_module(monkeypatch, recorded):
     """examples/headline_test.py, its seeds 21-40 file at ``recorded``."""
-    import importlib.util
-
-    path = Path(__file__).parents[1] / "examples" / "headline_test.py"
-    spec = importlib.util.spec_from_file_location("headline_test", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _example_module("headline_test")
     monkeypatch.setattr(module, "RECORDED", recorded)
     return module
 
