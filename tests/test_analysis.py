@@ -757,10 +757,16 @@ def test_the_3d_experiment_file_runs_end_to_end(tmp_path, capsys):
         assert f"| {condition} | 1 |" in report
     # examples/development_rate.py on the developing runs: the earlier evaluations reproduce
     development_rate = _example_module("development_rate")
-    development_rate.main([str(tmp_path / "runs" / "devo-evo"), "--per-band", "2"])
+    folder = str(tmp_path / "runs" / "devo-evo")
+    least = development_rate.reevaluations(frame).fitness_before.min()
+    assert least < 1          # three random gaits at a quarter of the mass: none moves a body length
+    with pytest.raises(SystemExit, match="no survivor had moved 1 body lengths"):
+        development_rate.main([folder])
+    capsys.readouterr()
+    development_rate.main([folder, "--per-band", "2", "--least", str(least)])
     out = capsys.readouterr().out
     assert "3 re-evaluations in development over 1 runs" in out and "bit for bit" in out
-    assert "our step 0.75000-0.75000" in out and "0-10    2     3     1" in out
+    assert "our step 0.75000-0.75000" in out and f"{least:g}-10    2     3     1" in out
 
 
 def _example_module(name):
