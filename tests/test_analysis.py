@@ -755,7 +755,7 @@ def test_the_3d_experiment_file_runs_end_to_end(tmp_path, capsys):
     assert "## Pairs at generation 3" in report and "| devo-evo-0.1 |" in report.split("## Pairs")[1]
     for condition in ("evo", "evo-devo", "devo-evo-0.1", "devo-evo-0.5"):
         assert f"| {condition} | 1 |" in report
-    # examples/development_rate.py on the developing runs: the earlier evaluations reproduce
+    # examples/development_rate.py on the developing runs (it checks that the earlier evaluations reproduce)
     development_rate = _example_module("development_rate")
     folder = str(tmp_path / "runs" / "devo-evo")
     least = development_rate.reevaluations(frame).fitness_before.min()
