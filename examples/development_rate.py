@@ -71,7 +71,8 @@ def main(argv=None):
     for b in range(len(bands) - 1):
         members = np.flatnonzero(band == b)
         rows.extend(rng.choice(members, min(args.per_band, len(members)), replace=False))
-    sample = pairs.iloc[np.sort(rows)]
+    chosen = np.sort(rows)
+    sample = pairs.iloc[chosen]
     genes = vx.decode(np.array([np.asarray(g, np.float32).astype(np.float64) for g in sample.genotype]))
 
     def distances(masses):
@@ -83,7 +84,7 @@ def main(argv=None):
         raise SystemExit("the earlier evaluations do not reproduce the recorded fitness")
     ours = sample.fitness.to_numpy()
     paper = distances(sample.mass_before + PAPER_STEP)
-    sample_band = band[np.sort(rows)]
+    sample_band = band[chosen]
     print("earlier evaluations reproduce the recorded fitness bit for bit")
     print(f"{'fitness before (BL)':>20} {'n':>4} {'of':>5} {'runs':>5}   {'ours: median ratio, keep 90 %':>30}"
           f"   {'paper: median ratio, keep 90 %':>30}   {'runs ahead at the paper rate, p':>32}")
